@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Create .venv inside the checkout with the pinned dependencies and sesc_ros itself.
+# Idempotent: a stamp file keyed on the dependency files makes a re-run a no-op.
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+venv="$root/.venv"
+python="${PYTHON:-python3}"
+stamp="$venv/.sesc_setup_stamp"
+key="$(cat "$root/requirements.txt" "$root/setup.py" "$root/setup.cfg" "$root/package.xml" | sha256sum | cut -d' ' -f1)"
+
+if [[ -f "$stamp" && "$(cat "$stamp")" == "$key" && -x "$venv/lib/sesc_ros/calibrator" ]]; then
+  exit 0
+fi
+
+echo "[setup] creating $venv"
+[[ -x "$venv/bin/python" ]] || "$python" -m venv "$venv"
+"$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$root/requirements.txt"
+# Editable install of the Python package (code changes need no reinstall).
+"$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e "$root"
+# Editable wheels skip setup.py's data_files, so lay out the ament share like
+# `colcon build --symlink-install`: index marker, package.xml, config/ and launch/ as symlinks.
+mkdir -p "$venv/share/ament_index/resource_index/packages" "$venv/share/sesc_ros"
+ln -sfn "$root/resource/sesc_ros" "$venv/share/ament_index/resource_index/packages/sesc_ros"
+for item in package.xml config launch; do ln -sfn "$root/$item" "$venv/share/sesc_ros/$item"; done
+# pip puts console scripts in bin/; `ros2 run` looks in <prefix>/lib/<package>/ (colcon does this via setup.cfg).
+mkdir -p "$venv/lib/sesc_ros"
+install -m 755 "$venv/bin/calibrator" "$venv/lib/sesc_ros/calibrator"
+echo "$key" > "$stamp"
+echo "[setup] done"

@@ -1,0 +1,33 @@
+"""ament_python build of sesc_ros (colcon build) and pip install into a venv."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'sesc_ros'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    package_data={PACKAGE: ['py.typed']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml')),
+        (f'share/{PACKAGE}/launch', glob('launch/*.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='sesc_ros developers',
+    maintainer_email='dev@sesc-ros.org',
+    description='Targetless multi-camera extrinsic self-calibration (SESC) for ROS 2.',
+    license='Apache-2.0',
+    python_requires='>=3.10',
+    entry_points={
+        'console_scripts': [
+            'calibrator = sesc_ros.node:main',
+            'sesc = sesc_ros.cli:main',
+        ],
+    },
+)
