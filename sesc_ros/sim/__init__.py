@@ -1,0 +1,1 @@
+"""Synthetic multi-camera driving world: rigs, trajectories, textured scene, renderer, bag writer."""
