@@ -9,3 +9,4 @@ os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / 'shared' / 'data'
+SESC = str(Path(sys.prefix) / 'bin' / 'sesc')  # the installed console script

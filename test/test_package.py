@@ -5,6 +5,7 @@ import subprocess
 import time
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from conftest import SESC
 
 
 def test_calibrator_resolves_like_ros2_run():
@@ -23,7 +24,7 @@ def test_share_has_package_xml():
 
 
 def test_sesc_cli_help_lists_subcommands():
-    out = subprocess.run(['sesc', '--help'], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([SESC, '--help'], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0
     assert 'demo' in out.stdout
 
