@@ -1,0 +1,215 @@
+"""The one configuration type. YAML files, CLI ``--set key=value`` overrides and ROS parameters
+all fill :class:`Config`; the defaults here are the only defaults (the CPU preset)."""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot be used; the message names the field."""
+
+
+@dataclass
+class CameraConfig:
+    name: str = ''
+    image_topic: str = ''
+    info_topic: str = ''
+    frame_id: str = ''
+    backward: bool = False                 # faces backwards: rotation starts at (pi, 0, pi)
+    neighbors: list[str] = field(default_factory=list)  # cameras it overlaps with (spatial losses)
+
+
+@dataclass
+class IngestConfig:
+    sync_slop_ms: float = 15.0             # max header-stamp spread across cameras in one rig frame
+    min_speed: float = 1.0                 # m/s; slower triplets are gated as "stopped/too slow"
+    max_gap_factor: float = 1.8            # a triplet's frame gap may exceed the median by this factor
+    frame_stride: int = 1                  # use every n-th rig frame as t-1 / t / t+1 neighbours
+    use_prior: bool = True                 # start from /tf_static when the bag has it
+    max_buffer_mb: float = 512.0           # live node: sample-buffer ceiling (oldest dropped first)
+
+
+@dataclass
+class ModelConfig:
+    height: int = 96
+    width: int = 160
+    encoder_channels: list[int] = field(default_factory=lambda: [16, 24, 32, 48, 64])
+    encoder_blocks: list[int] = field(default_factory=lambda: [1, 1, 1, 1])
+    decoder_channels: list[int] = field(default_factory=lambda: [16, 16, 24, 32, 48])
+    scales: int = 2
+    min_depth: float = 0.5
+    max_depth: float = 150.0
+    init_depth: float = 8.0
+    focal_ref: float = 120.0               # depth is scaled by fx / focal_ref (rigs mix focal lengths)
+
+
+@dataclass
+class StageConfig:
+    """One curriculum stage; the table in curriculum.py gives the defaults."""
+
+    name: str = ''
+    steps: int = 0
+    lr_nets: float = 0.0
+    lr_extrinsics: float = 0.0
+    min_steps: int = 0                     # converged-early check starts after this many steps
+    tol_deg: float = 0.0                   # early stop when rotation change over the window is below
+    tol_m: float = 0.0
+
+
+@dataclass
+class TrainConfig:
+    batch_size: int = 1                    # rig samples (each holds every camera) per step
+    threads: int = 1                       # torch intra-op threads (leave a core for ingest)
+    seed: int = 0
+    device: str = 'auto'                   # auto | cpu | cuda[:n]
+    grad_clip: float = 10.0
+    spatial_weight: float = 0.1
+    smooth_weight: float = 1e-3
+    pose_rot_weight: float = 1.0
+    pose_trans_weight: float = 1.0
+    crop_top: float = 0.15                 # rows excluded from the spatial loss
+    crop_bottom: float = 0.25
+    checkpoint_every: int = 100
+    skip_stages: list[str] = field(default_factory=list)
+    stages: dict[str, StageConfig] = field(default_factory=dict)  # per-stage overrides by name
+    init_checkpoint: str = ''              # networks from a checkpoint this project produced
+    window: int = 50                       # steps for parameter-change / loss-trend signals
+
+
+@dataclass
+class Config:
+    cameras: list[CameraConfig] = field(default_factory=list)
+    reference: str = ''                    # reference camera name (default: the first camera)
+    odometry_topic: str = '/odom'
+    odometry_type: str = 'nav_msgs/msg/Odometry'  # or geometry_msgs/msg/TwistStamped
+    tf_topic: str = '/tf_static'
+    ingest: IngestConfig = field(default_factory=IngestConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    output_dir: str = 'results'
+
+    @property
+    def reference_name(self) -> str:
+        return self.reference or (self.cameras[0].name if self.cameras else '')
+
+    def validate(self) -> None:
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise ConfigError(f'cameras: duplicate names {names}')
+        if self.cameras and self.reference_name not in names:
+            raise ConfigError(f'reference: {self.reference!r} is not one of {names}')
+        for i, c in enumerate(self.cameras):
+            for n in c.neighbors:
+                if n not in names:
+                    raise ConfigError(f'cameras[{i}].neighbors: unknown camera {n!r}')
+        if self.model.height < 16 or self.model.width < 16:
+            raise ConfigError('model.height/width: at least 16 pixels')
+        if self.odometry_type not in ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/TwistStamped'):
+            raise ConfigError(f'odometry_type: {self.odometry_type!r} is not Odometry or TwistStamped')
+        if self.train.batch_size < 1 or self.train.threads < 1:
+            raise ConfigError('train.batch_size/threads: must be >= 1')
+
+
+def _coerce(value: Any, tp: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f'{where}: expected a mapping')
+        return _fill(tp, value, where)
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f'{where}: expected a list')
+        return [_coerce(v, item, f'{where}[{i}]') for i, v in enumerate(value)]
+    if origin is dict:
+        _, vt = typing.get_args(tp)
+        if not isinstance(value, dict):
+            raise ConfigError(f'{where}: expected a mapping')
+        return {str(k): _coerce(v, vt, f'{where}.{k}') for k, v in value.items()}
+    if origin in (typing.Union, types.UnionType):
+        return value
+    try:
+        if tp is bool:
+            if isinstance(value, str):
+                if value.lower() not in ('true', 'false', '1', '0', 'yes', 'no'):
+                    raise ValueError(value)
+                return value.lower() in ('true', '1', 'yes')
+            return bool(value)
+        if tp is int and isinstance(value, float) and not value.is_integer():
+            raise ValueError(value)
+        return tp(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f'{where}: cannot read {value!r} as {tp.__name__}') from None
+
+
+def _fill(cls: type, data: dict, prefix: str = '') -> Any:
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in known:
+            where = f'{prefix}.{key}' if prefix else key
+            raise ConfigError(f'{where}: unknown setting (known: {", ".join(sorted(known))})')
+    kwargs = {k: _coerce(v, hints[k], f'{prefix + "." if prefix else ""}{k}') for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def config_from_dict(data: dict) -> Config:
+    cfg = _fill(Config, data or {})
+    for c in cfg.cameras:
+        c.frame_id = c.frame_id or f'cam_{c.name}'
+    cfg.validate()
+    return cfg
+
+
+def to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """``key.sub=value`` strings (values parsed as YAML) merged into a nested dict."""
+    for item in overrides:
+        if '=' not in item:
+            raise ConfigError(f'--set {item!r}: expected key=value')
+        key, raw = item.split('=', 1)
+        node = data
+        parts = key.strip().split('.')
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = yaml.safe_load(raw)
+    return data
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+    data: dict = {}
+    if path:
+        p = Path(path)
+        if not p.exists():
+            raise ConfigError(f'config: file {p} does not exist')
+        data = yaml.safe_load(p.read_text()) or {}
+        if 'calibrator' in data and 'ros__parameters' in data['calibrator']:
+            data = unflatten(data['calibrator']['ros__parameters'])
+    return config_from_dict(apply_overrides(data, overrides or []))
+
+
+def unflatten(params: dict) -> dict:
+    """ROS parameter layout (dotted names, cameras as ``cameras.names`` + ``cameras.<name>.*``)."""
+    out: dict = {}
+    for key, value in params.items():
+        node = out
+        parts = key.split('.')
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    cams = out.get('cameras')
+    if isinstance(cams, dict):
+        names = cams.pop('names', list(cams))
+        out['cameras'] = [{'name': n, **cams.get(n, {})} for n in names]
+    return out

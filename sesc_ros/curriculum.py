@@ -1,0 +1,54 @@
+"""The four-stage SESC curriculum as data (paper Table I): what trains, which losses, which
+optimiser and learning rates, how long, and when to move on. CPU-sized step counts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from .config import StageConfig, TrainConfig
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    train_depth: bool
+    train_pose: bool
+    train_extrinsics: bool
+    losses: frozenset[str]   # subset of {temporal, spatial, smooth, pose_consistency}
+    optimizer: str           # adam | sgd
+    settings: StageConfig
+
+    @property
+    def needs_depth(self) -> bool:
+        return bool(self.losses & {'temporal', 'spatial', 'smooth'})
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
+          StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
+    Stage('rotation', False, False, True, frozenset({'pose_consistency'}), 'sgd',
+          StageConfig('rotation', steps=400, lr_extrinsics=0.1, min_steps=100, tol_deg=0.005)),
+    Stage('extrinsics', False, True, True, frozenset({'temporal', 'spatial', 'pose_consistency'}), 'adam',
+          StageConfig('extrinsics', steps=600, lr_nets=2e-4, lr_extrinsics=1e-3)),
+    Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
+          'adam', StageConfig('end_to_end', steps=300, lr_nets=1e-5, lr_extrinsics=1e-4)),
+)
+STAGE_NAMES = tuple(s.name for s in STAGES)
+
+
+def build_curriculum(train: TrainConfig) -> list[Stage]:
+    """The table with the config's per-stage overrides applied and skipped stages removed."""
+    for name in list(train.skip_stages) + list(train.stages):
+        if name not in STAGE_NAMES:
+            raise ValueError(f'train.stages/skip_stages: unknown stage {name!r} (stages: {", ".join(STAGE_NAMES)})')
+    out = []
+    for stage in STAGES:
+        if stage.name in train.skip_stages:
+            continue
+        over = train.stages.get(stage.name)
+        settings = stage.settings
+        if over is not None:
+            changes = {k: v for k, v in over.__dict__.items() if k != 'name' and v}
+            settings = replace(settings, **changes)
+        out.append(replace(stage, settings=settings))
+    return out

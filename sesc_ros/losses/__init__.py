@@ -1,0 +1,1 @@
+"""SESC losses: photometric (SSIM + L1), view synthesis (temporal, spatial), smoothness, pose consistency."""

@@ -1,0 +1,37 @@
+"""Pose consistency across cameras (SESC eq. 3): every camera's ego-motion, expressed in the
+reference frame through the extrinsics, must equal the reference camera's ego-motion."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from ..geometry import geodesic_angle, invert_transform
+
+
+def ego_motion_in_reference(E: Tensor, P: Tensor) -> Tensor:
+    """``C_i = E_i^-1 P_i E_i`` for E (..., 4, 4) = ``T_{cam_i <- ref}`` and P = ``T_{cam_i@k <- cam_i@0}``."""
+    return invert_transform(E) @ P @ E
+
+
+def pose_consistency_loss(E: Tensor, P: Tensor, ref_index: int, rot_weight: float = 1.0,
+                          trans_weight: float = 1.0) -> tuple[Tensor, dict[str, Tensor]]:
+    """E (N, 4, 4) float64 extrinsics; P (B, N, K, 4, 4) per-camera ego-motion for K contexts.
+
+    Returns the loss (sum over non-reference cameras and contexts of batch means) and its parts.
+    """
+    P = P.double()
+    C = ego_motion_in_reference(E[None, :, None], P)  # (B, N, K, 4, 4)
+    C_ref = C[:, ref_index:ref_index + 1]
+    others = [i for i in range(E.shape[0]) if i != ref_index]
+    C_o = C[:, others]
+    rot = geodesic_angle(C_o[..., :3, :3], C_ref[..., :3, :3].expand_as(C_o[..., :3, :3]))  # (B, N-1, K)
+    trans = ((C_o[..., :3, 3] - C_ref[..., :3, 3]) ** 2).sum(-1)
+    rot_term = rot.mean(0).sum()
+    trans_term = trans.mean(0).sum()
+    loss = rot_weight * rot_term + trans_weight * trans_term
+    return loss, {'pc_rot': rot_term.detach(), 'pc_trans': trans_term.detach()}
+
+
+def zero() -> Tensor:
+    return torch.zeros((), dtype=torch.float64)

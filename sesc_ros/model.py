@@ -1,0 +1,119 @@
+"""SESC forward pass: depth and velocity-scaled ego-motion for every camera, and the loss terms."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+from torch.nn import functional as F
+
+from .config import Config
+from .geometry import invert_transform, pose_vector_to_transform
+from .losses.pose_consistency import pose_consistency_loss
+from .losses.smoothness import smoothness_loss
+from .losses.view_synthesis import spatial_loss, temporal_loss
+from .networks import DepthNet, PoseNet
+from .rig import LearnableRig
+from .sample import Batch
+
+
+def scale_translation(t: Tensor, dist: Tensor, eps: float = 1e-6) -> Tensor:
+    """Velocity scaling: keep the direction, set the length to the metric distance travelled.
+    ``|t|`` is not detached, so only the direction receives gradient."""
+    return t * (dist / (t.norm(dim=-1) + eps))[..., None]
+
+
+@dataclass
+class Forward:
+    depth: list[Tensor] | None   # per scale (B*N, 1, h, w)
+    poses: Tensor                # (B, N, 2, 4, 4): T_{cam@k <- cam@0} for k = -1, +1
+
+
+class SescModel(nn.Module):
+    def __init__(self, cfg: Config, rig: LearnableRig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.depth_net = DepthNet(cfg.model)
+        self.pose_net = PoseNet(cfg.model)
+        self.rig = rig
+        names = rig.names
+        self.ref_index = names.index(rig.reference)
+        by_name = {c.name: c for c in cfg.cameras}
+        self.neighbors = [[names.index(n) for n in by_name[name].neighbors] if name in by_name else []
+                          for name in names]
+
+    def predict_poses(self, batch: Batch) -> Tensor:
+        B, N = batch.size
+        imgs = batch.images.flatten(0, 1)  # (B*N, 3, 3, H, W)
+        earlier = torch.cat([imgs[:, 0], imgs[:, 1]])
+        later = torch.cat([imgs[:, 1], imgs[:, 2]])
+        aa, t = self.pose_net(earlier, later)
+        dist = torch.cat([batch.dist[..., 0].reshape(-1), batch.dist[..., 1].reshape(-1)])
+        T = pose_vector_to_transform(aa, scale_translation(t, dist))
+        T_prev = invert_transform(T[:B * N])   # net(I_-1, I_0) = T_{0 <- -1}; we need T_{-1 <- 0}
+        T_next = T[B * N:]
+        return torch.stack([T_prev, T_next], 1).reshape(B, N, 2, 4, 4)
+
+    def forward(self, batch: Batch, with_depth: bool = True, grad_pose: bool = True,
+                grad_depth: bool = True) -> Forward:
+        with torch.set_grad_enabled(grad_pose and torch.is_grad_enabled()):
+            poses = self.predict_poses(batch)
+        depth = None
+        if with_depth:
+            imgs = batch.images.flatten(0, 1)
+            with torch.set_grad_enabled(grad_depth and torch.is_grad_enabled()):
+                depth = self.depth_net(imgs[:, 1], batch.K.flatten(0, 1)[:, 0, 0])
+        return Forward(depth, poses)
+
+    def losses(self, batch: Batch, out: Forward, terms: frozenset[str]) -> dict[str, Tensor]:
+        tc = self.cfg.train
+        B, N = batch.size
+        result: dict[str, Tensor] = {}
+        E = self.rig.stacked()  # (N, 4, 4) float64
+        if 'pose_consistency' in terms:
+            loss, parts = pose_consistency_loss(E, out.poses, self.ref_index, tc.pose_rot_weight,
+                                                tc.pose_trans_weight)
+            result['pose_consistency'] = loss.float()
+            result.update({k: v.float() for k, v in parts.items()})
+        if out.depth is None:
+            return result
+        imgs = batch.images  # (B, N, 3, 3, H, W)
+        H, W = imgs.shape[-2:]
+        K = batch.K
+        temporal = imgs.new_zeros(())
+        spatial = imgs.new_zeros(())
+        smooth = imgs.new_zeros(())
+        eye = torch.eye(4, device=imgs.device).expand(B, 4, 4)
+        for s, d in enumerate(out.depth):
+            depth = d if s == 0 else F.interpolate(d, (H, W), mode='bilinear', align_corners=False)
+            depth = depth.reshape(B, N, 1, H, W)
+            for c in range(N):
+                target = imgs[:, c, 1]
+                if 'temporal' in terms:
+                    temporal = temporal + temporal_loss(
+                        target, [imgs[:, c, 0], imgs[:, c, 2]], depth[:, c], K[:, c],
+                        [out.poses[:, c, 0].float(), out.poses[:, c, 1].float()])
+                if 'spatial' in terms and self.neighbors[c]:
+                    sources, Ks, Ts = [], [], []
+                    E_t_inv = invert_transform(E[c])
+                    for n in self.neighbors[c]:
+                        E_st = (E[n] @ E_t_inv).float()
+                        for k, P in ((0, eye), (-1, out.poses[:, n, 0].float()), (1, out.poses[:, n, 1].float())):
+                            sources.append(imgs[:, n, 1 + k])
+                            Ks.append(K[:, n])
+                            Ts.append(P @ E_st)
+                    spatial = spatial + spatial_loss(target, sources, depth[:, c], K[:, c], Ks, Ts,
+                                                     (tc.crop_top, tc.crop_bottom))
+            if 'smooth' in terms:
+                img_s = F.interpolate(imgs[:, :, 1].flatten(0, 1), d.shape[-2:], mode='area') if s else \
+                    imgs[:, :, 1].flatten(0, 1)
+                smooth = smooth + smoothness_loss(d, img_s) / (2**s)
+        n_scales = len(out.depth)
+        if 'temporal' in terms:
+            result['temporal'] = temporal / n_scales
+        if 'spatial' in terms:
+            result['spatial'] = tc.spatial_weight * spatial / n_scales
+        if 'smooth' in terms:
+            result['smooth'] = tc.smooth_weight * smooth / n_scales
+        return result

@@ -1,0 +1,46 @@
+"""Plain data flowing from ingest to the trainer: one rig sample = every camera at t-1, t, t+1."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+
+@dataclass
+class Sample:
+    images: np.ndarray     # (N, 3, H, W, 3) uint8 RGB, frames ordered t-1, t, t+1
+    K: np.ndarray          # (N, 3, 3) intrinsics at the training resolution
+    dist: np.ndarray       # (N, 2) metres travelled over [t-1, t] and [t, t+1] (|v| dt from stamps)
+    stamp_ns: int          # header stamp of the reference camera at t
+    speed: float           # m/s at t (signed)
+    yaw_rate: float        # rad/s at t (0 when odometry does not give it)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.images.nbytes + self.K.nbytes + self.dist.nbytes)
+
+
+@dataclass
+class Batch:
+    images: Tensor         # (B, N, 3, 3, H, W) float in [0, 1]
+    K: Tensor              # (B, N, 3, 3)
+    dist: Tensor           # (B, N, 2)
+    speed: Tensor          # (B,)
+    yaw_rate: Tensor       # (B,)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.images.shape[0], self.images.shape[1]
+
+
+def collate(samples: list[Sample], device: torch.device) -> Batch:
+    imgs = torch.from_numpy(np.stack([s.images for s in samples])).to(device)
+    imgs = imgs.permute(0, 1, 2, 5, 3, 4).float() / 255.0
+    K = torch.from_numpy(np.stack([s.K for s in samples])).float().to(device)
+    dist = torch.from_numpy(np.stack([s.dist for s in samples])).float().to(device)
+    speed = torch.tensor([s.speed for s in samples], dtype=torch.float32, device=device)
+    yaw = torch.tensor([s.yaw_rate for s in samples], dtype=torch.float32, device=device)
+    return Batch(imgs, K, dist, speed, yaw)

@@ -1,0 +1,336 @@
+"""Steps the curriculum over rig samples; thread-safe snapshots; atomic checkpoints; exact resume."""
+
+from __future__ import annotations
+
+import collections
+import math
+import os
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import Config
+from .curriculum import Stage, build_curriculum
+from .model import SescModel
+from .networks import select_device
+from .rig import LearnableRig
+from .sample import Sample, collate
+from .transforms import rotation_angle_deg
+
+TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
+
+
+@dataclass
+class Quality:
+    """Signals next to the estimate, so that "converged" can be checked, not just believed."""
+
+    rot_change_deg: dict[str, float] = field(default_factory=dict)   # over the last window
+    trans_change_m: dict[str, float] = field(default_factory=dict)
+    rot_spread_deg: dict[str, float] = field(default_factory=dict)   # std over the window
+    trans_spread_m: dict[str, float] = field(default_factory=dict)
+    loss_trend: float = 0.0        # relative change of the loss per window (negative: improving)
+    mean_speed: float = 0.0        # m/s over the samples of the window
+    turning_fraction: float = 0.0  # share of samples with |yaw rate| > TURNING_YAW_RATE
+    converged: bool = False
+    reason: str = 'not started'
+
+
+@dataclass
+class Snapshot:
+    stage: str
+    stage_index: int
+    stage_step: int
+    global_step: int
+    finished: bool
+    extrinsics: dict[str, np.ndarray]
+    losses: dict[str, float]
+    quality: Quality
+    step_time_s: float = 0.0
+    samples_seen: int = 0
+    error: str | None = None
+
+
+class Trainer:
+    def __init__(self, cfg: Config, names: list[str], source: Sequence[Sample],
+                 prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None) -> None:
+        self.cfg = cfg
+        torch.set_num_threads(cfg.train.threads)
+        self.device = select_device(cfg.train.device)
+        backward = {c.name: c.backward for c in cfg.cameras}
+        torch.manual_seed(cfg.train.seed)
+        self.rig = LearnableRig(names, cfg.reference_name, backward, prior)
+        self.model = SescModel(cfg, self.rig).to(self.device)
+        self.stages: list[Stage] = build_curriculum(cfg.train)
+        self.source = source
+        self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
+        self.stage_index, self.stage_step, self.global_step, self.samples_seen = 0, 0, 0, 0
+        self.optimizer: torch.optim.Optimizer | None = None
+        self.history: collections.deque = collections.deque(maxlen=cfg.train.window + 1)
+        self.loss_history: collections.deque = collections.deque(maxlen=cfg.train.window)
+        self.motion_history: collections.deque = collections.deque(maxlen=cfg.train.window)
+        self.log: list[dict] = []  # one row per step: stage, step, losses, extrinsics (for plots)
+        self._lock = threading.Lock()
+        self._snapshot = self._make_snapshot({}, 0.0)
+        if cfg.train.init_checkpoint:
+            self.load_networks(cfg.train.init_checkpoint)
+
+    # ---- stage handling -------------------------------------------------------------------------
+    @property
+    def finished(self) -> bool:
+        return self.stage_index >= len(self.stages)
+
+    @property
+    def stage(self) -> Stage:
+        return self.stages[min(self.stage_index, len(self.stages) - 1)]
+
+    def _configure(self, stage: Stage) -> None:
+        m = self.model
+        for module, train in ((m.depth_net, stage.train_depth), (m.pose_net, stage.train_pose)):
+            module.train(train)  # frozen: BatchNorm in eval mode, no optimiser
+            for p in module.parameters():
+                p.requires_grad_(train)
+        for p in m.rig.parameters():
+            p.requires_grad_(stage.train_extrinsics)
+        s = stage.settings
+        groups = []
+        if stage.train_depth:
+            groups.append({'params': list(m.depth_net.parameters()), 'lr': s.lr_nets})
+        if stage.train_pose:
+            groups.append({'params': list(m.pose_net.parameters()), 'lr': s.lr_nets})
+        if stage.train_extrinsics:
+            groups.append({'params': list(m.rig.parameters()), 'lr': s.lr_extrinsics})
+        self.optimizer = (torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups))
+
+    def _advance(self) -> None:
+        self.stage_index += 1
+        self.stage_step = 0
+        self.optimizer = None
+        self.history.clear()
+        self.loss_history.clear()
+        self.save_checkpoint()
+
+    # ---- one step -------------------------------------------------------------------------------
+    def step(self) -> dict[str, float]:
+        """One optimisation step of the current stage; returns its losses."""
+        if self.finished:
+            raise RuntimeError('curriculum finished')
+        if len(self.source) == 0:
+            raise RuntimeError('no samples to train on')
+        stage = self.stage
+        if self.optimizer is None:
+            self._configure(stage)
+        t0 = time.perf_counter()
+        tc = self.cfg.train
+        torch.manual_seed(tc.seed * 1_000_003 + self.global_step)
+        rng = np.random.default_rng([tc.seed, self.global_step])
+        picks = rng.integers(len(self.source), size=tc.batch_size)
+        samples = [self.source[int(i)] for i in picks]
+        batch = collate(samples, self.device)
+        out = self.model(batch, with_depth=stage.needs_depth, grad_pose=stage.train_pose,
+                         grad_depth=stage.train_depth)
+        terms = self.model.losses(batch, out, stage.losses)
+        loss = sum(terms[k] for k in stage.losses if k in terms)
+        assert self.optimizer is not None
+        self.optimizer.zero_grad(set_to_none=True)
+        if isinstance(loss, torch.Tensor) and loss.requires_grad:
+            loss.backward()
+            params = [p for g in self.optimizer.param_groups for p in g['params']]
+            torch.nn.utils.clip_grad_value_(params, tc.grad_clip)
+            self.optimizer.step()
+        losses = {k: float(v) for k, v in terms.items()}
+        losses['total'] = float(loss)
+        if not all(math.isfinite(v) for v in losses.values()):
+            raise FloatingPointError(f'non-finite loss in stage {stage.name}: {losses}')
+        self.stage_step += 1
+        self.global_step += 1
+        self.samples_seen += len(samples)
+        E = self.rig.as_numpy()
+        self.history.append(E)
+        self.loss_history.append(losses['total'])
+        self.motion_history.extend((s.speed, s.yaw_rate) for s in samples)
+        self.log.append({'stage': stage.name, 'global_step': self.global_step, 'losses': losses,
+                         'extrinsics': {n: e.tolist() for n, e in E.items()}})
+        dt = time.perf_counter() - t0
+        done = self.stage_step >= stage.settings.steps or self._stage_converged(stage)
+        with self._lock:
+            self._snapshot = self._make_snapshot(losses, dt)
+        if self.checkpoint_dir and tc.checkpoint_every and self.global_step % tc.checkpoint_every == 0:
+            self.save_checkpoint()
+        if done:
+            self._advance()
+            with self._lock:
+                self._snapshot = self._make_snapshot(losses, dt)
+        return losses
+
+    def run(self, stop: threading.Event | None = None,
+            on_step: Callable[[Snapshot], None] | None = None) -> Snapshot:
+        """Run the remaining curriculum in the calling thread (stops early when ``stop`` is set)."""
+        while not self.finished and not (stop and stop.is_set()):
+            self.step()
+            if on_step:
+                on_step(self.snapshot())
+        return self.snapshot()
+
+    # ---- signals --------------------------------------------------------------------------------
+    def _window_change(self) -> tuple[dict[str, float], dict[str, float]]:
+        if len(self.history) < 2:
+            return {}, {}
+        a, b = self.history[0], self.history[-1]
+        rot = {n: rotation_angle_deg(a[n][:3, :3], b[n][:3, :3]) for n in b}
+        trans = {n: float(np.linalg.norm(a[n][:3, 3] - b[n][:3, 3])) for n in b}
+        return rot, trans
+
+    def _stage_converged(self, stage: Stage) -> bool:
+        s = stage.settings
+        if not (s.tol_deg or s.tol_m) or self.stage_step < max(s.min_steps, self.history.maxlen or 1):
+            return False
+        rot, trans = self._window_change()
+        return (not s.tol_deg or max(rot.values()) < s.tol_deg) and (not s.tol_m or max(trans.values()) < s.tol_m)
+
+    def quality(self) -> Quality:
+        q = Quality()
+        q.rot_change_deg, q.trans_change_m = self._window_change()
+        if len(self.history) >= 2:
+            last = self.history[-1]
+            for n in last:
+                rots = [rotation_angle_deg(h[n][:3, :3], last[n][:3, :3]) for h in self.history]
+                q.rot_spread_deg[n] = float(np.sqrt(np.mean(np.square(rots))))
+                q.trans_spread_m[n] = float(np.linalg.norm(np.std([h[n][:3, 3] for h in self.history], axis=0)))
+        if len(self.loss_history) >= 4:
+            y = np.asarray(self.loss_history)
+            slope = np.polyfit(np.arange(len(y)), y, 1)[0]
+            q.loss_trend = float(slope * len(y) / (abs(y.mean()) + 1e-12))
+        if self.motion_history:
+            m = np.asarray(self.motion_history)
+            q.mean_speed = float(np.abs(m[:, 0]).mean())
+            q.turning_fraction = float((np.abs(m[:, 1]) > TURNING_YAW_RATE).mean())
+        q.converged, q.reason = self._convergence_verdict(q)
+        return q
+
+    def _convergence_verdict(self, q: Quality) -> tuple[bool, str]:
+        if self.global_step == 0:
+            return False, 'not started'
+        if q.mean_speed < self.cfg.ingest.min_speed:
+            return False, 'vehicle (nearly) stopped: no supervision'
+        if q.turning_fraction < 0.1:
+            return False, ('straight-line driving only: roll about the direction of travel and translation '
+                           'are unobservable')
+        if not self.finished:
+            return False, f'curriculum running (stage {self.stage.name})'
+        rot = max(q.rot_change_deg.values(), default=math.inf)
+        trans = max(q.trans_change_m.values(), default=math.inf)
+        if rot > 0.05 or trans > 0.01:
+            return False, f'still moving: {rot:.3f} deg / {trans:.4f} m over the last window'
+        return True, 'curriculum complete, parameters stable, motion sufficiently exciting'
+
+    def _make_snapshot(self, losses: dict[str, float], dt: float) -> Snapshot:
+        return Snapshot(self.stage.name if not self.finished else 'done', self.stage_index, self.stage_step,
+                        self.global_step, self.finished, self.rig.as_numpy(), dict(losses), self.quality(),
+                        dt, self.samples_seen)
+
+    def snapshot(self) -> Snapshot:
+        with self._lock:
+            return self._snapshot
+
+    # ---- checkpoints ----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {
+            'format': 'sesc_checkpoint/1',
+            'model': self.model.state_dict(),
+            'optimizer': self.optimizer.state_dict() if self.optimizer is not None else {},
+            'progress': torch.tensor([self.stage_index, self.stage_step, self.global_step, self.samples_seen]),
+            'stages': [s.name for s in self.stages],
+            'history': [torch.from_numpy(np.stack([h[n] for n in self.rig.names])) for h in self.history],
+            'loss_history': torch.tensor(list(self.loss_history), dtype=torch.float64),
+            'motion_history': torch.tensor(list(self.motion_history), dtype=torch.float64).reshape(-1, 2),
+        }
+
+    def save_checkpoint(self, path: str | Path | None = None) -> Path | None:
+        """Atomic write: a crash mid-save never leaves a truncated checkpoint behind."""
+        if path is None:
+            if self.checkpoint_dir is None:
+                return None
+            path = self.checkpoint_dir / 'checkpoint.pt'
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(path.suffix + '.tmp')
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)
+        return path
+
+    def load_checkpoint(self, path: str | Path) -> None:
+        state = torch.load(path, map_location=self.device, weights_only=True)
+        if state.get('format') != 'sesc_checkpoint/1':
+            raise ValueError(f'{path}: not a sesc checkpoint')
+        if state['stages'] != [s.name for s in self.stages]:
+            raise ValueError(f'{path}: checkpoint stages {state["stages"]} differ from the configured curriculum')
+        self.model.load_state_dict(state['model'])
+        self.stage_index, self.stage_step, self.global_step, self.samples_seen = (int(v) for v in state['progress'])
+        self.optimizer = None
+        if not self.finished and state['optimizer']:
+            self._configure(self.stage)
+            assert self.optimizer is not None
+            self.optimizer.load_state_dict(state['optimizer'])
+        self.history.clear()
+        for h in state['history']:
+            self.history.append({n: h[i].numpy() for i, n in enumerate(self.rig.names)})
+        self.loss_history.clear()
+        self.loss_history.extend(state['loss_history'].tolist())
+        self.motion_history.clear()
+        self.motion_history.extend(tuple(r) for r in state['motion_history'].tolist())
+        with self._lock:
+            self._snapshot = self._make_snapshot({}, 0.0)
+
+    def save_networks(self, path: str | Path) -> None:
+        """Depth + pose weights only (e.g. a stage-1 checkpoint to ship for fast calibrations)."""
+        state = {'format': 'sesc_networks/1', 'depth_net': self.model.depth_net.state_dict(),
+                 'pose_net': self.model.pose_net.state_dict()}
+        path = Path(path)
+        tmp = path.with_suffix(path.suffix + '.tmp')
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+
+    def load_networks(self, path: str | Path) -> None:
+        state = torch.load(path, map_location=self.device, weights_only=True)
+        if state.get('format') != 'sesc_networks/1':
+            raise ValueError(f'{path}: not a sesc networks checkpoint')
+        self.model.depth_net.load_state_dict(state['depth_net'])
+        self.model.pose_net.load_state_dict(state['pose_net'])
+
+
+class TrainerThread:
+    """Runs a trainer in the background; exceptions are kept for diagnostics, never raised."""
+
+    def __init__(self, trainer: Trainer, min_samples: int = 1, idle_s: float = 0.2) -> None:
+        self.trainer, self.min_samples, self.idle_s = trainer, min_samples, idle_s
+        self.stop_event = threading.Event()
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._loop, name='sesc-trainer', daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self.stop_event.is_set():
+            if self.trainer.finished or len(self.trainer.source) < self.min_samples:
+                self.stop_event.wait(self.idle_s)
+                continue
+            try:
+                self.trainer.step()
+            except Exception as exc:  # reported on diagnostics; the node stays up
+                self.error = f'{type(exc).__name__}: {exc}'
+                self.stop_event.wait(self.idle_s * 10)
+
+    def stop(self, timeout: float = 30.0) -> None:
+        self.stop_event.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
