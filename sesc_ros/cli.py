@@ -34,6 +34,42 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_cfg(args: argparse.Namespace):
+    from .config import load_config
+
+    return load_config(args.config, args.set)
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import calibrate
+
+    cfg = _load_cfg(args)
+    return calibrate(args.bag, cfg, args.out, args.ground_truth, args.resume, not args.quiet,
+                     use_prior=not args.no_prior)
+
+
+def _pretrain(args: argparse.Namespace) -> int:
+    from .calibrate import pretrain
+
+    return pretrain(args.bags, _load_cfg(args), args.out, args.steps, not args.quiet)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from .groundtruth import read_ground_truth
+    from .results import evaluate_table
+
+    table, _ = evaluate_table(Path(args.result), read_ground_truth(Path(args.ground_truth)))
+    print(table)
+    return 0
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--config', default=None, help='YAML config (plain or calibrator: ros__parameters: layout)')
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                   help='override a config value, e.g. --set train.threads=2 (repeatable)')
+    p.add_argument('--quiet', action='store_true', help='no progress bars')
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='sesc', description=__doc__)
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
@@ -62,6 +98,28 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--overwrite', action='store_true')
     sim.add_argument('--quiet', action='store_true', help='no progress bar')
     sim.set_defaults(handler=_simulate)
+
+    cal = sub.add_parser('calibrate', help='run the SESC curriculum over a recorded bag; write a results folder')
+    cal.add_argument('bag', help='rosbag2 folder (MCAP or sqlite3), .mcap file or ROS 1 .bag')
+    cal.add_argument('--out', default='results', help='results folder (checkpoints go there too)')
+    cal.add_argument('--ground-truth', default=None,
+                     help='ground-truth YAML (default: <bag>/ground_truth.yaml when it exists)')
+    cal.add_argument('--resume', action='store_true', help='continue from <out>/checkpoint.pt')
+    cal.add_argument('--no-prior', action='store_true', help='ignore /tf_static; start from zero / (pi, 0, pi)')
+    _add_config_args(cal)
+    cal.set_defaults(handler=_calibrate)
+
+    pre = sub.add_parser('pretrain', help='stage 1 only (depth + pose networks) over bags; save the networks')
+    pre.add_argument('bags', nargs='+')
+    pre.add_argument('--out', required=True, help='networks checkpoint to write (.pt)')
+    pre.add_argument('--steps', type=int, default=3000)
+    _add_config_args(pre)
+    pre.set_defaults(handler=_pretrain)
+
+    ev = sub.add_parser('evaluate', help='per-camera errors of a result against a ground-truth file')
+    ev.add_argument('result', help='calibration.yaml or a results folder')
+    ev.add_argument('ground_truth', help='ground-truth YAML (format sesc_ground_truth/1)')
+    ev.set_defaults(handler=_evaluate)
     return parser
 
 
@@ -69,7 +127,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     handler: Handler = args.handler
-    return handler(args)
+    from .config import ConfigError
+    from .ingest.bag_source import BagError
+
+    try:
+        return handler(args)
+    except (ConfigError, BagError, FileNotFoundError, ValueError) as exc:
+        print(f'sesc {args.command}: error: {exc}', file=sys.stderr)
+        return 2
 
 
 if __name__ == '__main__':

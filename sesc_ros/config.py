@@ -31,6 +31,7 @@ class CameraConfig:
 class IngestConfig:
     sync_slop_ms: float = 15.0             # max header-stamp spread across cameras in one rig frame
     min_speed: float = 1.0                 # m/s; slower triplets are gated as "stopped/too slow"
+    allow_reverse: bool = False            # reversing triplets are gated unless true
     max_gap_factor: float = 1.8            # a triplet's frame gap may exceed the median by this factor
     frame_stride: int = 1                  # use every n-th rig frame as t-1 / t / t+1 neighbours
     use_prior: bool = True                 # start from /tf_static when the bag has it
@@ -110,8 +111,10 @@ class Config:
             for n in c.neighbors:
                 if n not in names:
                     raise ConfigError(f'cameras[{i}].neighbors: unknown camera {n!r}')
-        if self.model.height < 16 or self.model.width < 16:
-            raise ConfigError('model.height/width: at least 16 pixels')
+        for key in ('height', 'width'):
+            v = getattr(self.model, key)
+            if v < 64 or v % 32:
+                raise ConfigError(f'model.{key}: must be a multiple of 32 and at least 64, got {v}')
         if self.odometry_type not in ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/TwistStamped'):
             raise ConfigError(f'odometry_type: {self.odometry_type!r} is not Odometry or TwistStamped')
         if self.train.batch_size < 1 or self.train.threads < 1:

@@ -17,6 +17,9 @@ class Stage:
     losses: frozenset[str]   # subset of {temporal, spatial, smooth, pose_consistency}
     optimizer: str           # adam | sgd
     settings: StageConfig
+    full_batch_motion: bool = False  # stage 2: ego-motion of every sample from the frozen pose net, then
+    #                                  optimise rotations full-batch with translations eliminated
+    schedule: str = 'constant'       # constant | cosine (decay to 1e-3 of the rate over the stage)
 
     @property
     def needs_depth(self) -> bool:
@@ -27,7 +30,7 @@ STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
     Stage('rotation', False, False, True, frozenset({'pose_consistency'}), 'sgd',
-          StageConfig('rotation', steps=400, lr_extrinsics=0.1, min_steps=100, tol_deg=0.005)),
+          StageConfig('rotation', steps=600, lr_extrinsics=0.1), full_batch_motion=True, schedule='cosine'),
     Stage('extrinsics', False, True, True, frozenset({'temporal', 'spatial', 'pose_consistency'}), 'adam',
           StageConfig('extrinsics', steps=600, lr_nets=2e-4, lr_extrinsics=1e-3)),
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),

@@ -55,6 +55,25 @@ class LearnableRig(nn.Module):
         E = self.extrinsics()
         return torch.stack([E[n] for n in self.names])
 
+    def _with_reference(self, values: Tensor, ref_value: Tensor) -> Tensor:
+        rows = list(values.unbind(0))
+        rows.insert(self.names.index(self.reference), ref_value)
+        return torch.stack(rows)
+
+    def rotations(self) -> Tensor:
+        """(N, 3, 3) in the order of ``names`` (identity for the reference)."""
+        eye = torch.eye(3, dtype=torch.float64, device=self.euler.device)
+        return self._with_reference(euler_to_matrix(self.euler), eye)
+
+    def translations(self) -> Tensor:
+        """(N, 3) in the order of ``names`` (zero for the reference)."""
+        return self._with_reference(self.translation, torch.zeros(3, dtype=torch.float64, device=self.euler.device))
+
+    def set_translations(self, t: Tensor) -> None:
+        with torch.no_grad():
+            keep = [i for i, n in enumerate(self.names) if n != self.reference]
+            self.translation.copy_(t[keep])
+
     def as_numpy(self) -> dict[str, np.ndarray]:
         with torch.no_grad():
             return {n: E.detach().cpu().numpy().copy() for n, E in self.extrinsics().items()}

@@ -13,9 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from .config import Config
 from .curriculum import Stage, build_curriculum
+from .geometry import make_transform
+from .losses.pose_consistency import eliminate_translation, pose_consistency_loss
 from .model import SescModel
 from .networks import select_device
 from .rig import LearnableRig
@@ -23,6 +26,7 @@ from .sample import Sample, collate
 from .transforms import rotation_angle_deg
 
 TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
+MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
 
 
 @dataclass
@@ -70,6 +74,8 @@ class Trainer:
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
         self.stage_index, self.stage_step, self.global_step, self.samples_seen = 0, 0, 0, 0
         self.optimizer: torch.optim.Optimizer | None = None
+        self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
+        self._motion: Tensor | None = None
         self.history: collections.deque = collections.deque(maxlen=cfg.train.window + 1)
         self.loss_history: collections.deque = collections.deque(maxlen=cfg.train.window)
         self.motion_history: collections.deque = collections.deque(maxlen=cfg.train.window)
@@ -94,8 +100,9 @@ class Trainer:
             module.train(train)  # frozen: BatchNorm in eval mode, no optimiser
             for p in module.parameters():
                 p.requires_grad_(train)
+        rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
         for p in m.rig.parameters():
-            p.requires_grad_(stage.train_extrinsics)
+            p.requires_grad_(stage.train_extrinsics and any(p is q for q in rig_params))
         s = stage.settings
         groups = []
         if stage.train_depth:
@@ -103,10 +110,47 @@ class Trainer:
         if stage.train_pose:
             groups.append({'params': list(m.pose_net.parameters()), 'lr': s.lr_nets})
         if stage.train_extrinsics:
-            groups.append({'params': list(m.rig.parameters()), 'lr': s.lr_extrinsics})
+            groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
         self.optimizer = (torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups))
+        self.scheduler = None
+        if stage.schedule == 'cosine':
+            self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
+                self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
+
+    def _motion_cache(self) -> Tensor:
+        """Ego-motion of every sample (up to MAX_MOTION_SAMPLES) from the frozen pose net, float64."""
+        if self._motion is None:
+            n = len(self.source)
+            idx = np.arange(n)
+            if n > MAX_MOTION_SAMPLES:
+                idx = np.sort(np.random.default_rng(self.cfg.train.seed).choice(n, MAX_MOTION_SAMPLES, replace=False))
+            chunks = []
+            self.model.pose_net.eval()
+            with torch.no_grad():
+                for a in range(0, len(idx), 8):
+                    samples = [self.source[int(i)] for i in idx[a:a + 8]]
+                    chunks.append(self.model.predict_poses(collate(samples, self.device)).double())
+                    self.motion_history.extend((s.speed, s.yaw_rate) for s in samples)
+            self._motion = torch.cat(chunks)
+        return self._motion
+
+    def _motion_loss(self) -> tuple[Tensor, dict[str, Tensor]]:
+        P = self._motion_cache()
+        rig, ref = self.model.rig, self.model.ref_index
+        R = rig.rotations()
+        t = eliminate_translation(R, P, ref, rig.translations().detach())
+        tc = self.cfg.train
+        return pose_consistency_loss(make_transform(R, t), P, ref, tc.pose_rot_weight, tc.pose_trans_weight)
 
     def _advance(self) -> None:
+        stage = self.stage
+        if stage.full_batch_motion and self._motion is not None:
+            # translations consistent with the estimated rotations (observable components only)
+            with torch.no_grad():
+                rig = self.model.rig
+                rig.set_translations(eliminate_translation(rig.rotations(), self._motion, self.model.ref_index,
+                                                           rig.translations()))
+        self._motion = None
         self.stage_index += 1
         self.stage_step = 0
         self.optimizer = None
@@ -127,13 +171,18 @@ class Trainer:
         t0 = time.perf_counter()
         tc = self.cfg.train
         torch.manual_seed(tc.seed * 1_000_003 + self.global_step)
-        rng = np.random.default_rng([tc.seed, self.global_step])
-        picks = rng.integers(len(self.source), size=tc.batch_size)
-        samples = [self.source[int(i)] for i in picks]
-        batch = collate(samples, self.device)
-        out = self.model(batch, with_depth=stage.needs_depth, grad_pose=stage.train_pose,
-                         grad_depth=stage.train_depth)
-        terms = self.model.losses(batch, out, stage.losses)
+        samples: list[Sample] = []
+        if stage.full_batch_motion:
+            pc, parts = self._motion_loss()
+            terms = {'pose_consistency': pc.float(), **{k: v.float() for k, v in parts.items()}}
+        else:
+            rng = np.random.default_rng([tc.seed, self.global_step])
+            picks = rng.integers(len(self.source), size=tc.batch_size)
+            samples = [self.source[int(i)] for i in picks]
+            batch = collate(samples, self.device)
+            out = self.model(batch, with_depth=stage.needs_depth, grad_pose=stage.train_pose,
+                             grad_depth=stage.train_depth)
+            terms = self.model.losses(batch, out, stage.losses)
         loss = sum(terms[k] for k in stage.losses if k in terms)
         assert self.optimizer is not None
         self.optimizer.zero_grad(set_to_none=True)
@@ -142,8 +191,10 @@ class Trainer:
             params = [p for g in self.optimizer.param_groups for p in g['params']]
             torch.nn.utils.clip_grad_value_(params, tc.grad_clip)
             self.optimizer.step()
-        losses = {k: float(v) for k, v in terms.items()}
-        losses['total'] = float(loss)
+            if self.scheduler is not None:
+                self.scheduler.step()
+        losses = {k: float(v.detach()) for k, v in terms.items()}
+        losses['total'] = float(loss.detach()) if isinstance(loss, torch.Tensor) else float(loss)
         if not all(math.isfinite(v) for v in losses.values()):
             raise FloatingPointError(f'non-finite loss in stage {stage.name}: {losses}')
         self.stage_step += 1
@@ -243,6 +294,7 @@ class Trainer:
             'format': 'sesc_checkpoint/1',
             'model': self.model.state_dict(),
             'optimizer': self.optimizer.state_dict() if self.optimizer is not None else {},
+            'scheduler': self.scheduler.state_dict() if self.scheduler is not None else {},
             'progress': torch.tensor([self.stage_index, self.stage_step, self.global_step, self.samples_seen]),
             'stages': [s.name for s in self.stages],
             'history': [torch.from_numpy(np.stack([h[n] for n in self.rig.names])) for h in self.history],
@@ -276,6 +328,8 @@ class Trainer:
             self._configure(self.stage)
             assert self.optimizer is not None
             self.optimizer.load_state_dict(state['optimizer'])
+            if self.scheduler is not None and state.get('scheduler'):
+                self.scheduler.load_state_dict(state['scheduler'])
         self.history.clear()
         for h in state['history']:
             self.history.append({n: h[i].numpy() for i, n in enumerate(self.rig.names)})

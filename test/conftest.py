@@ -10,3 +10,32 @@ os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / 'shared' / 'data'
 SESC = str(Path(sys.prefix) / 'bin' / 'sesc')  # the installed console script
+
+
+def dummy_sample(n_cams: int, height: int = 64, width: int = 64, seed: int = 0):
+    """A random-texture rig sample (for code paths where the content does not matter)."""
+    import numpy as np
+
+    from sesc_ros.sample import Sample
+
+    rng = np.random.default_rng(seed)
+    K = np.array([[40.0, 0, (width - 1) / 2], [0, 40.0, (height - 1) / 2], [0, 0, 1]])
+    return Sample(rng.integers(0, 255, (n_cams, 3, height, width, 3), dtype=np.uint8),
+                  np.repeat(K[None], n_cams, 0), np.full((n_cams, 2), 0.9), 0, 9.0, 0.1)
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def tiny_config():
+    """A Config with a very small model, for fast trainer tests."""
+    from sesc_ros.config import config_from_dict
+
+    def make(cameras, train=None, model=None):
+        m = {'height': 64, 'width': 64, 'encoder_channels': [8, 8, 8, 8, 8], 'encoder_blocks': [1, 1, 1, 1],
+             'decoder_channels': [8, 8, 8, 8, 8], 'scales': 1}
+        m.update(model or {})
+        return config_from_dict({'cameras': cameras, 'model': m, 'train': train or {}})
+
+    return make

@@ -35,3 +35,24 @@ def pose_consistency_loss(E: Tensor, P: Tensor, ref_index: int, rot_weight: floa
 
 def zero() -> Tensor:
     return torch.zeros((), dtype=torch.float64)
+
+
+def eliminate_translation(R_E: Tensor, P: Tensor, ref_index: int, t_init: Tensor,
+                          ridge: float = 1e-4) -> Tensor:
+    """Translations ``t_E`` (N, 3) that minimise the pose-consistency translation term for fixed
+    rotations ``R_E`` (N, 3, 3): ``sum |(R_P - I) t_E + t_P - R_E t_ref|^2``, ridge-regularised
+    towards ``t_init`` (motion leaves the component along the rotation axis unobservable).
+    Differentiable in ``R_E``; the reference row is returned as zeros."""
+    P = P.double()
+    RP, tP = P[..., :3, :3], P[..., :3, 3]                     # (B, N, K, 3, 3), (B, N, K, 3)
+    eye = torch.eye(3, dtype=P.dtype, device=P.device)
+    A = RP - eye
+    t_ref = tP[:, ref_index:ref_index + 1]                     # (B, 1, K, 3)
+    b = (R_E[None, :, None] @ t_ref[..., None])[..., 0] - tP   # (B, N, K, 3)
+    AtA = (A.transpose(-1, -2) @ A).sum((0, 2))                # (N, 3, 3)
+    Atb = (A.transpose(-1, -2) @ b[..., None])[..., 0].sum((0, 2))
+    lam = ridge * AtA.diagonal(dim1=-2, dim2=-1).sum(-1).clamp_min(1e-12)[:, None, None] / 3.0
+    t = torch.linalg.solve(AtA + lam * eye, Atb + lam[..., 0] * t_init)
+    mask = torch.ones(t.shape[0], 1, dtype=t.dtype, device=t.device)
+    mask[ref_index] = 0.0
+    return t * mask

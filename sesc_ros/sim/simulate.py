@@ -157,13 +157,13 @@ def simulate(cfg: SimConfig, out: Path, progress: bool = True, overwrite: bool =
                 for cam, (rgb, depth), t in zip(rig.cameras, rendered, cam_times[i], strict=True):
                     stamp = START_NS + int(round(t * 1e9))
                     img_conn, info_conn = conns[cam.name]
+                    info = bm.camera_info_msg(cam.K, cam.width, cam.height, stamp, cam.frame_id)
+                    writer.write(info_conn, stamp, ts.serialize_cdr(info, 'sensor_msgs/msg/CameraInfo'))
                     if cfg.compressed:
                         msg = bm.compressed_image_msg(rgb, stamp, cam.frame_id, quality=cfg.jpeg_quality)
                     else:
                         msg = bm.image_msg(rgb, stamp, cam.frame_id)
                     writer.write(img_conn, stamp, ts.serialize_cdr(msg, img_type))
-                    info = bm.camera_info_msg(cam.K, cam.width, cam.height, stamp, cam.frame_id)
-                    writer.write(info_conn, stamp, ts.serialize_cdr(info, 'sensor_msgs/msg/CameraInfo'))
                     if cfg.depth:
                         depth_maps[cam.name].append(depth.astype(np.float16))
                 bar.update(1)

@@ -1,0 +1,204 @@
+"""Offline calibration of a recorded bag (`sesc calibrate`) and stage-1 pretraining (`sesc pretrain`)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .config import Config
+from .evaluation import extrinsic_errors, format_table, mean_errors
+from .groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
+from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
+from .ingest.pipeline import DROP_REASONS, IngestStats
+from .results import write_results
+from .sample import Sample
+from .trainer import Snapshot, Trainer
+
+
+@dataclass
+class IngestedBag:
+    cfg: Config            # with cameras / reference resolved against the bag
+    cams: BagCameras
+    samples: list[Sample]
+    stats: IngestStats
+    seconds: float
+
+
+def ingest_bag(bag: str | Path, cfg: Config, progress: bool = True) -> IngestedBag:
+    """Decode, synchronise and gate a whole bag into training samples (the node's pipeline)."""
+    t0 = time.perf_counter()
+    samples: list[Sample] = []
+    with open_bag(bag) as reader:
+        cams = resolve_cameras(reader, cfg)
+        bar = tqdm(desc=f'ingest {Path(bag).name}', unit='msg', disable=not progress, file=sys.stderr)
+
+        def tick(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.set_postfix(samples=len(samples), refresh=False)
+            bar.refresh()
+
+        stats = replay(reader, cfg, cams, samples.append, progress=tick)
+        bar.close()
+    resolved = replace(cfg, cameras=cams.cameras, reference=cams.reference)
+    resolved.validate()
+    return IngestedBag(resolved, cams, samples, stats, time.perf_counter() - t0)
+
+
+def describe_ingest(stats: IngestStats) -> str:
+    d = stats.as_dict()
+    lines = [f'{d["rig_frames"]} rig frames, {d["samples"]} training samples, {d["velocities"]} velocity messages']
+    for reason, n in sorted(d['dropped'].items()):
+        if n:
+            lines.append(f'  dropped {n:5d}: {reason} ({DROP_REASONS.get(reason, reason)})')
+    return '\n'.join(lines)
+
+
+def ground_truth_for(gt: GroundTruth, cams: BagCameras) -> GroundTruth:
+    """Re-key a ground-truth file by the bag's camera names (matching names or frame ids)."""
+    out = []
+    for c in cams.cameras:
+        try:
+            g = gt.camera(c.name)
+        except KeyError:
+            g = gt.camera(c.frame_id)
+        out.append(GroundTruthCamera(c.name, c.frame_id, g.T_cam_from_ref, g.T_base_cam, g.K, g.width, g.height))
+    ref = gt.camera(gt.reference)
+    ref_name = next(c.name for c in cams.cameras if c.frame_id == ref.frame_id or c.name == ref.name)
+    if ref_name != cams.reference:  # re-express relative to the configured reference
+        E_ref = next(o.T_cam_from_ref for o in out if o.name == cams.reference)
+        out = [replace(o, T_cam_from_ref=o.T_cam_from_ref @ np.linalg.inv(E_ref)) for o in out]
+    return GroundTruth(cams.reference, tuple(out))
+
+
+def _error_postfix(snap: Snapshot, gt: GroundTruth | None, reference: str) -> dict:
+    post = {'stage': snap.stage, 'loss': f'{snap.losses.get("total", float("nan")):.4f}'}
+    if gt is not None:
+        t, r = mean_errors(extrinsic_errors(snap.extrinsics, gt.extrinsics(), reference))
+        post.update(err_m=f'{t:.3f}', err_deg=f'{r:.2f}')
+    return post
+
+
+def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: str | Path | None = None,
+              resume: bool = False, progress: bool = True, use_prior: bool = True) -> int:
+    """The whole curriculum over one bag; writes the results folder. Returns a process exit code."""
+    out_dir = Path(out_dir)
+    ing = ingest_bag(bag, cfg, progress)
+    print(describe_ingest(ing.stats), file=sys.stderr)
+    if not ing.samples:
+        print('sesc calibrate: error: no usable samples in the bag (see the drop counts above)', file=sys.stderr)
+        return 3
+    gt_path = Path(ground_truth) if ground_truth else Path(bag) / 'ground_truth.yaml'
+    gt = None
+    if ground_truth or gt_path.exists():
+        gt = ground_truth_for(read_ground_truth(gt_path), ing.cams)
+        print(f'ground truth: {gt_path}', file=sys.stderr)
+    prior = ing.cams.prior_extrinsics() if use_prior else None
+    names = [c.name for c in ing.cfg.cameras]
+    trainer = Trainer(ing.cfg, names, ing.samples, prior=prior, checkpoint_dir=out_dir)
+    ckpt = out_dir / 'checkpoint.pt'
+    if resume:
+        if not ckpt.exists():
+            print(f'sesc calibrate: error: --resume but {ckpt} does not exist', file=sys.stderr)
+            return 2
+        trainer.load_checkpoint(ckpt)
+        print(f'resumed from {ckpt} at step {trainer.global_step} (stage {trainer.snapshot().stage})',
+              file=sys.stderr)
+    total = sum(s.settings.steps for s in trainer.stages)
+    if gt is not None:
+        print(format_table(extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), ing.cfg.reference_name),
+                           'start (prior)' if prior else 'start (zero / backward init)'), file=sys.stderr)
+    bar = tqdm(total=total, initial=trainer.global_step, desc='calibrate', unit='step', disable=not progress,
+               file=sys.stderr)
+    t0 = time.perf_counter()
+    interrupted = False
+    current = trainer.snapshot().stage_index
+    try:
+        while not trainer.finished:
+            trainer.step()
+            snap = trainer.snapshot()
+            if snap.stage_index != current:  # a stage ended (its budget or its convergence test)
+                bar.total = trainer.global_step + sum(s.settings.steps for s in trainer.stages[snap.stage_index:])
+                if gt is not None:
+                    errs = extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name)
+                    tqdm.write(format_table(errs, f'after stage {trainer.stages[current].name} '
+                                                  f'(step {snap.global_step})'), file=sys.stderr)
+                current = snap.stage_index
+            bar.update(1)
+            if trainer.global_step % 5 == 0 or snap.finished:
+                bar.set_postfix(_error_postfix(snap, gt, ing.cfg.reference_name))
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+    trainer.save_checkpoint()
+    snap = trainer.snapshot()
+    data_used = {'bag': str(bag), 'samples': len(ing.samples), 'samples_seen': snap.samples_seen,
+                 'ingest': ing.stats.as_dict(), 'ingest_seconds': round(ing.seconds, 2),
+                 'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step}
+    write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt, trainer.log,
+                  [s.name for s in trainer.stages])
+    if interrupted:
+        print(f'\ninterrupted at step {snap.global_step}; partial results in {out_dir}. '
+              f'Continue with: sesc calibrate {bag} --out {out_dir} --resume', file=sys.stderr)
+        return 130
+    if gt is not None:
+        print(format_table(extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name),
+                           f'final errors against ground truth ({snap.global_step} steps, '
+                           f'{data_used["train_seconds"]:.0f} s)'))
+    print(f'converged: {snap.quality.converged} ({snap.quality.reason})')
+    print(f'results: {out_dir}/calibration.yaml, calibration.urdf.xml, static_transforms.sh, report.json, '
+          'convergence.png')
+    return 0
+
+
+def pretrain(bags: list[str], cfg: Config, out: str | Path, steps: int, progress: bool = True) -> int:
+    """Stage 1 (monodepth with velocity scaling) only, over one or more bags; saves the networks."""
+    samples: list[Sample] = []
+    first: IngestedBag | None = None
+    for bag in bags:
+        ing = ingest_bag(bag, cfg, progress)
+        print(describe_ingest(ing.stats), file=sys.stderr)
+        if first is None:
+            first = ing
+        elif [c.name for c in ing.cfg.cameras] != [c.name for c in first.cfg.cameras]:
+            print(f'sesc pretrain: error: {bag} has other cameras than {bags[0]}', file=sys.stderr)
+            return 2
+        samples.extend(ing.samples)
+    assert first is not None
+    tcfg = replace(first.cfg.train, skip_stages=['rotation', 'extrinsics', 'end_to_end'])
+    tcfg.stages = dict(tcfg.stages)
+    from .config import StageConfig
+    over = tcfg.stages.get('monodepth', StageConfig('monodepth'))
+    tcfg.stages['monodepth'] = replace(over, steps=steps)
+    run_cfg = replace(first.cfg, train=tcfg)
+    out = Path(out)
+    trainer = Trainer(run_cfg, [c.name for c in run_cfg.cameras], samples, checkpoint_dir=out.parent / 'pretrain_state')
+    state = out.parent / 'pretrain_state' / 'checkpoint.pt'
+    if state.exists():
+        trainer.load_checkpoint(state)
+        print(f'resumed pretraining at step {trainer.global_step}', file=sys.stderr)
+    bar = tqdm(total=steps, initial=trainer.global_step, desc='pretrain (stage 1)', unit='step',
+               disable=not progress, file=sys.stderr)
+    try:
+        while not trainer.finished:
+            losses = trainer.step()
+            bar.update(1)
+            if trainer.global_step % 10 == 0:
+                bar.set_postfix(loss=f'{losses["total"]:.4f}')
+            if trainer.global_step % 250 == 0:
+                trainer.save_networks(out)
+    except KeyboardInterrupt:
+        trainer.save_checkpoint()
+        print(f'interrupted at step {trainer.global_step}; rerun the same command to continue', file=sys.stderr)
+        return 130
+    finally:
+        bar.close()
+    trainer.save_networks(out)
+    print(f'wrote {out} ({trainer.global_step} steps over {len(samples)} samples)')
+    return 0

@@ -1,0 +1,57 @@
+"""Extrinsic errors against ground truth (translation m, geodesic rotation deg, on T_{cam <- ref})
+and depth metrics (Abs Rel, Sq Rel, RMSE, delta < 1.25; metric, no median scaling)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .transforms import rotation_angle_deg
+
+
+@dataclass(frozen=True)
+class CameraError:
+    name: str
+    translation_m: float
+    rotation_deg: float
+
+
+def extrinsic_errors(pred: dict[str, np.ndarray], gt: dict[str, np.ndarray], reference: str) -> list[CameraError]:
+    """Per non-reference camera, in the order of ``gt``; cameras missing from ``pred`` raise KeyError."""
+    out = []
+    for name, E_gt in gt.items():
+        if name == reference:
+            continue
+        if name not in pred:
+            raise KeyError(f'camera {name!r} of the ground truth is not in the result')
+        E = pred[name]
+        out.append(CameraError(name, float(np.linalg.norm(E[:3, 3] - E_gt[:3, 3])),
+                               rotation_angle_deg(E[:3, :3], E_gt[:3, :3])))
+    return out
+
+
+def mean_errors(errors: list[CameraError]) -> tuple[float, float]:
+    if not errors:
+        return 0.0, 0.0
+    return float(np.mean([e.translation_m for e in errors])), float(np.mean([e.rotation_deg for e in errors]))
+
+
+def format_table(errors: list[CameraError], title: str = '') -> str:
+    w = max([len(e.name) for e in errors] + [7])
+    lines = [title] if title else []
+    lines.append(f'{"camera":<{w}}  {"trans [m]":>10}  {"rot [deg]":>10}')
+    lines += [f'{e.name:<{w}}  {e.translation_m:>10.4f}  {e.rotation_deg:>10.4f}' for e in errors]
+    t, r = mean_errors(errors)
+    lines.append(f'{"average":<{w}}  {t:>10.4f}  {r:>10.4f}')
+    return '\n'.join(lines)
+
+
+def depth_metrics(pred: np.ndarray, gt: np.ndarray, max_depth: float = 200.0, min_depth: float = 0.1) -> dict:
+    valid = (gt > min_depth) & (gt < max_depth) & np.isfinite(pred)
+    p, g = np.clip(pred[valid], min_depth, max_depth), gt[valid]
+    if not len(g):
+        return {'abs_rel': float('nan'), 'sq_rel': float('nan'), 'rmse': float('nan'), 'delta_1.25': float('nan')}
+    ratio = np.maximum(p / g, g / p)
+    return {'abs_rel': float(np.mean(np.abs(p - g) / g)), 'sq_rel': float(np.mean((p - g) ** 2 / g)),
+            'rmse': float(np.sqrt(np.mean((p - g) ** 2))), 'delta_1.25': float(np.mean(ratio < 1.25))}

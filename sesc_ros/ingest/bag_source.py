@@ -1,0 +1,259 @@
+"""Reading recorded drives with rosbags (rosbag2 sqlite3/MCAP folders, bare .mcap, ROS 1 .bag) into
+the shared ingest pipeline; camera discovery and the /tf_static prior."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from ..config import CameraConfig, Config
+from ..sample import Sample
+from ..transforms import matrix_from_quaternion, transform
+from .decode import (
+    DecodeError,
+    ImagePreparer,
+    decode_camera_info,
+    decode_compressed,
+    decode_image,
+    decode_velocity,
+    stamp_ns,
+)
+from .pipeline import IngestPipeline, IngestStats
+
+IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
+INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
+VELOCITY_TYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/TwistStamped')
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be used as configured; the message says why and what the bag holds."""
+
+
+@contextmanager
+def open_bag(path: str | Path) -> Iterator[AnyReader]:
+    """An open AnyReader for any supported bag; failures to open become one BagError line."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'bag: {path} does not exist')
+    store = Stores.ROS1_NOETIC if path.suffix == '.bag' else Stores.ROS2_JAZZY
+    try:
+        reader = AnyReader([path], default_typestore=get_typestore(store))
+        reader.open()
+    except Exception as exc:  # rosbags raises several reader error types
+        raise BagError(f'bag: cannot open {path}: {exc}') from None
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+def describe_topics(reader: AnyReader) -> str:
+    rows = sorted({(c.topic, c.msgtype, c.msgcount) for c in reader.connections})
+    return '\n'.join(f'  {t}  [{m}]  {n} msgs' for t, m, n in rows)
+
+
+def _namespace(topic: str) -> str:
+    parts = topic.rstrip('/').split('/')
+    while parts and parts[-1] in ('compressed', 'image_raw', 'image_rect', 'image_rect_color', 'image_color',
+                                  'image', 'camera_info'):
+        parts.pop()
+    return '/'.join(parts)
+
+
+def discover_cameras(reader: AnyReader) -> list[CameraConfig]:
+    """Image topics paired with a CameraInfo topic in the same namespace."""
+    infos = {_namespace(c.topic): c.topic for c in reader.connections if c.msgtype == INFO_TYPE}
+    cams, seen = [], set()
+    for c in sorted(reader.connections, key=lambda c: c.topic):
+        if c.msgtype in IMAGE_TYPES:
+            ns = _namespace(c.topic)
+            if ns in infos and ns not in seen:
+                seen.add(ns)
+                name = ns.strip('/').split('/')[-1] or 'camera'
+                cams.append(CameraConfig(name=name, image_topic=c.topic, info_topic=infos[ns]))
+    return cams
+
+
+def read_tf_static(reader: AnyReader, topic: str = '/tf_static') -> dict[str, tuple[str, np.ndarray]]:
+    """child frame -> (parent frame, T_parent_child) from every /tf_static message."""
+    conns = [c for c in reader.connections if c.topic == topic]
+    edges: dict[str, tuple[str, np.ndarray]] = {}
+    for conn, _, raw in reader.messages(connections=conns):
+        msg = reader.deserialize(raw, conn.msgtype)
+        for tf in msg.transforms:
+            q = tf.transform.rotation
+            t = tf.transform.translation
+            edges[tf.child_frame_id] = (tf.header.frame_id, transform(matrix_from_quaternion([q.x, q.y, q.z, q.w]),
+                                                                      np.array([t.x, t.y, t.z])))
+    return edges
+
+
+def frame_in_root(edges: dict[str, tuple[str, np.ndarray]], frame: str) -> tuple[str, np.ndarray] | None:
+    """(root frame, T_root_frame) by walking the static tree up from ``frame``."""
+    T = np.eye(4)
+    cur, hops = frame, 0
+    if frame not in edges:
+        return None
+    while cur in edges and hops < 64:
+        parent, T_pc = edges[cur]
+        T = T_pc @ T
+        cur, hops = parent, hops + 1
+    return cur, T
+
+
+@dataclass
+class BagCameras:
+    """Cameras resolved against a bag: topics, frame ids, intrinsics, and the mounting prior."""
+
+    cameras: list[CameraConfig]
+    reference: str
+    T_base_cam: dict[str, np.ndarray] = field(default_factory=dict)  # from /tf_static, when present
+    base_frame: str = ''
+
+    def prior_extrinsics(self) -> dict[str, np.ndarray] | None:
+        if len(self.T_base_cam) != len(self.cameras):
+            return None
+        T_ref = self.T_base_cam[self.reference]
+        return {n: np.linalg.inv(T) @ T_ref for n, T in self.T_base_cam.items()}
+
+
+def _first_message(reader: AnyReader, topic: str):
+    conns = [c for c in reader.connections if c.topic == topic]
+    for conn, _, raw in reader.messages(connections=conns):
+        return reader.deserialize(raw, conn.msgtype)
+    return None
+
+
+def resolve_cameras(reader: AnyReader, cfg: Config) -> BagCameras:
+    """Configured cameras checked against the bag (or discovered), with frame ids and prior."""
+    topics = {c.topic: c.msgtype for c in reader.connections}
+    cams = [CameraConfig(**c.__dict__) for c in cfg.cameras] if cfg.cameras else discover_cameras(reader)
+    if not cams:
+        raise BagError('bag: no camera (Image/CompressedImage + CameraInfo) topics found; the bag holds:\n'
+                       + describe_topics(reader))
+    for c in cams:
+        for what, topic in (('image_topic', c.image_topic), ('info_topic', c.info_topic)):
+            if topic not in topics:
+                raise BagError(f'cameras.{c.name}.{what}: topic {topic!r} is not in the bag; the bag holds:\n'
+                               + describe_topics(reader))
+        if not c.frame_id or c.frame_id == f'cam_{c.name}':
+            first = _first_message(reader, c.info_topic)
+            if first is not None and first.header.frame_id:
+                c.frame_id = first.header.frame_id
+    if cfg.odometry_topic not in topics:
+        raise BagError(f'odometry_topic: {cfg.odometry_topic!r} is not in the bag; the bag holds:\n'
+                       + describe_topics(reader))
+    edges = read_tf_static(reader, cfg.tf_topic) if cfg.ingest.use_prior else {}
+    T_base: dict[str, np.ndarray] = {}
+    roots = set()
+    for c in cams:
+        found = frame_in_root(edges, c.frame_id)
+        if found:
+            roots.add(found[0])
+            T_base[c.name] = found[1]
+    if len(roots) > 1:
+        T_base = {}  # cameras in disconnected trees: no usable relative prior
+    for c in cams:  # facing from the prior when it is known and not configured
+        if c.name in T_base and not c.backward:
+            c.backward = bool(T_base[c.name][0, 2] < 0.0)
+    reference = cfg.reference or (cfg.cameras[0].name if cfg.cameras else _most_forward(cams, T_base))
+    if reference not in [c.name for c in cams]:
+        raise BagError(f'reference: {reference!r} is not one of {[c.name for c in cams]}')
+    if not any(c.neighbors for c in cams):
+        _auto_neighbors(reader, cams, T_base)
+    return BagCameras(cams, reference, T_base, roots.pop() if len(roots) == 1 else '')
+
+
+def _most_forward(cams: list[CameraConfig], T_base: dict[str, np.ndarray]) -> str:
+    if len(T_base) == len(cams):
+        return max(cams, key=lambda c: T_base[c.name][0, 2]).name
+    return cams[0].name
+
+
+def _auto_neighbors(reader: AnyReader, cams: list[CameraConfig], T_base: dict[str, np.ndarray]) -> None:
+    """Cameras whose fields of view overlap (from the prior's optical axes and each camera's K)."""
+    if len(T_base) != len(cams):
+        for c in cams:  # no prior: assume every camera may overlap every other
+            c.neighbors = [o.name for o in cams if o.name != c.name]
+        return
+    half_fov = {}
+    for c in cams:
+        info = _first_message(reader, c.info_topic)
+        intr = decode_camera_info(info)
+        half_fov[c.name] = math.atan2(intr.width / 2.0, intr.K[0, 0])
+    for c in cams:
+        z = T_base[c.name][:3, 2]
+        c.neighbors = []
+        for o in cams:
+            if o.name == c.name:
+                continue
+            angle = math.acos(max(-1.0, min(1.0, float(z @ T_base[o.name][:3, 2]))))
+            if angle < half_fov[c.name] + half_fov[o.name] - math.radians(5.0):
+                c.neighbors.append(o.name)
+
+
+def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sample], None],
+           progress: Callable[[int, int], None] | None = None) -> IngestStats:
+    """Every message of the bag in log-time order through the shared ingest pipeline."""
+    names = [c.name for c in cams.cameras]
+    pipeline = IngestPipeline(names, cams.reference, cfg.ingest, sink)
+    by_topic: dict[str, tuple[str, str]] = {}
+    for c in cams.cameras:
+        by_topic[c.image_topic] = ('image', c.name)
+        by_topic[c.info_topic] = ('info', c.name)
+    by_topic[cfg.odometry_topic] = ('velocity', '')
+    preparers: dict[str, ImagePreparer] = {}
+    conns = [c for c in reader.connections if c.topic in by_topic]
+    total = sum(c.msgcount for c in conns)
+    done = 0
+    try:
+        for conn, _, raw in reader.messages(connections=conns):
+            done += 1
+            if progress and done % 50 == 0:
+                progress(done, total)
+            kind, name = by_topic[conn.topic]
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+                if kind == 'velocity':
+                    if conn.msgtype not in VELOCITY_TYPES:
+                        raise BagError(f'odometry_topic: {conn.topic} has type {conn.msgtype}, '
+                                       f'expected one of {VELOCITY_TYPES}')
+                    v, w = decode_velocity(msg, conn.msgtype)
+                    pipeline.add_velocity(stamp_ns(msg), v, w)
+                elif kind == 'info':
+                    if name not in preparers:
+                        intr = decode_camera_info(msg)
+                        preparers[name] = ImagePreparer(intr, cfg.model.width, cfg.model.height)
+                        pipeline.set_intrinsics(name, preparers[name].K)
+                else:
+                    if name not in preparers:
+                        pipeline.drop('no_camera_info')
+                        continue
+                    rgb = decode_compressed(msg) if conn.msgtype.endswith('CompressedImage') else decode_image(msg)
+                    pipeline.add_image(name, stamp_ns(msg), preparers[name](rgb))
+            except DecodeError as exc:
+                reason = 'size_mismatch' if 'camera_info says' in str(exc) else (
+                    'bad_velocity' if kind == 'velocity' else 'decode')
+                pipeline.drop(reason)
+    except BagError:
+        raise
+    except Exception as exc:  # truncated / corrupt storage surfaces here
+        raise BagError(f'bag: reading failed after {done} of {total} messages: {type(exc).__name__}: {exc}') from None
+    pipeline.finish()
+    if progress:
+        progress(total, total)
+    return pipeline.stats
+
+
+def iter_samples(path: str | Path, cfg: Config) -> Iterator[Sample]:  # pragma: no cover - convenience
+    samples: list[Sample] = []
+    with open_bag(path) as reader:
+        replay(reader, cfg, resolve_cameras(reader, cfg), samples.append)
+    yield from samples

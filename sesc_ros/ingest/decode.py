@@ -1,0 +1,114 @@
+"""Decoding of standard ROS messages (rosbags or rclpy objects alike) into numpy data."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+class DecodeError(ValueError):
+    """A message that cannot be turned into an image / intrinsics / speed."""
+
+
+def stamp_ns(msg) -> int:
+    s = msg.header.stamp
+    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
+
+
+_CHANNELS = {'rgb8': 3, 'bgr8': 3, 'rgba8': 4, 'bgra8': 4, 'mono8': 1, 'mono16': 1, '8UC1': 1, '8UC3': 3,
+             '16UC1': 1}
+
+
+def decode_image(msg) -> np.ndarray:
+    """sensor_msgs/Image -> (H, W, 3) uint8 RGB."""
+    enc = msg.encoding
+    if enc not in _CHANNELS:
+        raise DecodeError(f'image encoding {enc!r} not supported (supported: {", ".join(_CHANNELS)})')
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    wide = enc in ('mono16', '16UC1')
+    ch = _CHANNELS[enc]
+    row_bytes = w * ch * (2 if wide else 1)
+    data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, np.ndarray) else msg.data, np.uint8)
+    if h <= 0 or w <= 0 or step < row_bytes or data.size < step * (h - 1) + row_bytes:
+        raise DecodeError(f'image data size {data.size} does not match {w}x{h} {enc} (step {step})')
+    rows = np.lib.stride_tricks.as_strided(data, (h, row_bytes), (step, 1))
+    if wide:
+        dtype = '>u2' if msg.is_bigendian else '<u2'
+        img16 = np.ascontiguousarray(rows).view(dtype).reshape(h, w)
+        gray = (img16 >> 8).astype(np.uint8)
+        return np.repeat(gray[..., None], 3, axis=2)
+    img = np.ascontiguousarray(rows).reshape(h, w, ch)
+    if ch == 1:
+        return np.repeat(img, 3, axis=2)
+    if enc.startswith('bgr'):
+        img = img[..., 2::-1]
+    return np.ascontiguousarray(img[..., :3])
+
+
+def decode_compressed(msg) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png) -> (H, W, 3) uint8 RGB."""
+    buf = np.asarray(msg.data, dtype=np.uint8)
+    img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+    if img is None:
+        raise DecodeError(f'compressed image ({msg.format or "unknown format"}) could not be decoded')
+    return np.ascontiguousarray(img[..., ::-1])
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    K: np.ndarray
+    D: np.ndarray
+    width: int
+    height: int
+    model: str
+
+    @property
+    def distorted(self) -> bool:
+        return bool(np.any(np.abs(self.D) > 1e-12))
+
+
+def decode_camera_info(msg) -> Intrinsics:
+    K = np.asarray(msg.k, float).reshape(3, 3)
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise DecodeError(f'camera_info K is not a valid camera matrix: {K.reshape(-1).tolist()}')
+    D = np.asarray(msg.d, float).reshape(-1)
+    if msg.distortion_model not in ('', 'plumb_bob', 'rational_polynomial') and np.any(D):
+        raise DecodeError(f'distortion model {msg.distortion_model!r} not supported')
+    return Intrinsics(K, D, int(msg.width), int(msg.height), msg.distortion_model)
+
+
+class ImagePreparer:
+    """Undistort (when D is non-zero) and resize to the training resolution, scaling K to match."""
+
+    def __init__(self, intr: Intrinsics, width: int, height: int) -> None:
+        self.intr, self.width, self.height = intr, width, height
+        sx, sy = width / intr.width, height / intr.height
+        K = intr.K
+        self.K = np.array([[K[0, 0] * sx, 0.0, (K[0, 2] + 0.5) * sx - 0.5],
+                           [0.0, K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5], [0.0, 0.0, 1.0]])
+        self._maps = None
+        if intr.distorted:
+            self._maps = cv2.initUndistortRectifyMap(K, intr.D, None, K, (intr.width, intr.height), cv2.CV_32FC1)
+
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        h, w = rgb.shape[:2]
+        if (w, h) != (self.intr.width, self.intr.height):
+            raise DecodeError(f'image is {w}x{h} but its camera_info says {self.intr.width}x{self.intr.height}')
+        if self._maps is not None:
+            rgb = cv2.remap(rgb, *self._maps, cv2.INTER_LINEAR)
+        if (w, h) != (self.width, self.height):
+            rgb = cv2.resize(rgb, (self.width, self.height), interpolation=cv2.INTER_AREA)
+        return rgb
+
+
+def decode_velocity(msg, msgtype: str) -> tuple[float, float]:
+    """Odometry (twist in child frame) or TwistStamped -> (forward speed m/s, yaw rate rad/s)."""
+    twist = msg.twist.twist if msgtype.endswith('Odometry') else msg.twist
+    lin = np.array([twist.linear.x, twist.linear.y, twist.linear.z], float)
+    v = float(np.linalg.norm(lin)) * (-1.0 if lin[0] < 0 else 1.0)
+    w = float(twist.angular.z)
+    if not (np.isfinite(v) and np.isfinite(w)):
+        raise DecodeError(f'non-finite velocity ({v}, {w})')
+    return v, w

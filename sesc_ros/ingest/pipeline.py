@@ -1,0 +1,230 @@
+"""Rig synchronisation and triplet assembly with motion gating and drop accounting.
+
+Feed it decoded, resized images per camera (with header stamps) and velocities; it emits
+:class:`~sesc_ros.sample.Sample` objects through ``sink``. No ROS or bag code here: the bag
+replay and the live node both drive this same class.
+"""
+
+from __future__ import annotations
+
+import bisect
+import collections
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import IngestConfig
+from ..sample import Sample
+
+# reasons a frame or triplet is dropped (shown in reports and diagnostics)
+DROP_REASONS = {
+    'unmatched': 'camera image without partners within the sync slop',
+    'out_of_order': 'stamp older than the last rig frame (out of order)',
+    'duplicate': 'duplicate stamp',
+    'stopped': 'vehicle stopped or slower than ingest.min_speed',
+    'reversing': 'vehicle reversing (ingest.allow_reverse is false)',
+    'gap': 'frames missing between t-1 and t+1',
+    'no_odometry': 'no velocity covering the frame times',
+    'bad_velocity': 'non-finite velocity message',
+    'decode': 'message could not be decoded',
+    'size_mismatch': 'image size differs from its camera_info',
+    'no_camera_info': 'image before its camera_info',
+}
+
+
+@dataclass
+class IngestStats:
+    images: dict[str, int] = field(default_factory=lambda: collections.defaultdict(int))
+    rig_frames: int = 0
+    samples: int = 0
+    velocities: int = 0
+    dropped: dict[str, int] = field(default_factory=lambda: collections.defaultdict(int))
+
+    def as_dict(self) -> dict:
+        return {'images': dict(self.images), 'rig_frames': self.rig_frames, 'samples': self.samples,
+                'velocities': self.velocities, 'dropped': dict(self.dropped)}
+
+
+@dataclass
+class _RigFrame:
+    stamps: np.ndarray      # (N,) per camera header stamps
+    images: list[np.ndarray]
+
+
+class VelocityBuffer:
+    """Time-sorted (stamp, speed, yaw rate) with interpolation and distance integration."""
+
+    def __init__(self, max_len: int = 100_000) -> None:
+        self.t: list[int] = []
+        self.v: list[float] = []
+        self.w: list[float] = []
+        self.max_len = max_len
+
+    def add(self, stamp: int, v: float, w: float) -> None:
+        i = bisect.bisect(self.t, stamp)
+        if i > 0 and self.t[i - 1] == stamp:
+            return
+        self.t.insert(i, stamp)
+        self.v.insert(i, v)
+        self.w.insert(i, w)
+        if len(self.t) > self.max_len:
+            del self.t[0], self.v[0], self.w[0]
+
+    @property
+    def latest(self) -> int:
+        return self.t[-1] if self.t else -1
+
+    def covers(self, a: int, b: int) -> bool:
+        return bool(self.t) and self.t[0] <= a and self.t[-1] >= b
+
+    def at(self, stamp: int) -> tuple[float, float]:
+        return float(np.interp(stamp, self.t, self.v)), float(np.interp(stamp, self.t, self.w))
+
+    def distance(self, a: int, b: int) -> float:
+        """Metres travelled between stamps a and b (|v| integrated, trapezoid over samples)."""
+        lo, hi = min(a, b), max(a, b)
+        i, j = bisect.bisect_right(self.t, lo), bisect.bisect_left(self.t, hi)
+        ts = np.concatenate([[lo], np.asarray(self.t[i:j], float), [hi]])
+        vs = np.abs(np.interp(ts, self.t, self.v))
+        return float(np.trapezoid(vs, ts) * 1e-9)
+
+
+class IngestPipeline:
+    """Thread-safe: camera callbacks and the velocity callback may run on different threads."""
+
+    def __init__(self, names: list[str], reference: str, cfg: IngestConfig,
+                 sink: Callable[[Sample], None], intrinsics: dict[str, np.ndarray] | None = None) -> None:
+        self.names, self.cfg, self.sink = list(names), cfg, sink
+        self.ref = self.names.index(reference)
+        self.K: dict[str, np.ndarray] = dict(intrinsics or {})
+        self.stats = IngestStats()
+        self.velocity = VelocityBuffer()
+        self._lock = threading.Lock()
+        self._pending: dict[str, collections.OrderedDict[int, np.ndarray]] = {
+            n: collections.OrderedDict() for n in self.names}
+        self._frames: collections.deque[_RigFrame] = collections.deque(maxlen=2 * cfg.frame_stride + 1)
+        self._waiting: collections.deque[tuple[_RigFrame, _RigFrame, _RigFrame]] = collections.deque()
+        self._last_frame_stamp = -1
+        self._gaps: collections.deque[int] = collections.deque(maxlen=50)
+        self.slop_ns = int(cfg.sync_slop_ms * 1e6)
+
+    def set_intrinsics(self, name: str, K: np.ndarray) -> None:
+        with self._lock:
+            self.K[name] = np.asarray(K, float)
+
+    def drop(self, reason: str, n: int = 1) -> None:
+        with self._lock:
+            self.stats.dropped[reason] += n
+
+    # ---- inputs ---------------------------------------------------------------------------------
+    def add_velocity(self, stamp: int, v: float, w: float) -> None:
+        with self._lock:
+            if not (np.isfinite(v) and np.isfinite(w)):
+                self.stats.dropped['bad_velocity'] += 1
+                return
+            self.velocity.add(stamp, v, w)
+            self.stats.velocities += 1
+            self._flush_waiting(final=False)
+
+    def add_image(self, name: str, stamp: int, rgb: np.ndarray) -> None:
+        """``rgb``: already at the training resolution (see decode.ImagePreparer)."""
+        with self._lock:
+            self.stats.images[name] += 1
+            if name not in self.K:
+                self.stats.dropped['no_camera_info'] += 1
+                return
+            if stamp <= self._last_frame_stamp - self.slop_ns:
+                self.stats.dropped['out_of_order'] += 1
+                return
+            q = self._pending[name]
+            if stamp in q:
+                self.stats.dropped['duplicate'] += 1
+                return
+            q[stamp] = rgb
+            self._match()
+
+    def finish(self) -> None:
+        """End of input: resolve waiting triplets, count whatever is left unmatched."""
+        with self._lock:
+            self._flush_waiting(final=True)
+            for q in self._pending.values():
+                self.stats.dropped['unmatched'] += len(q)
+                q.clear()
+
+    # ---- internals (lock held) ------------------------------------------------------------------
+    def _match(self) -> None:
+        ref_q = self._pending[self.names[self.ref]]
+        while ref_q:
+            t_ref = next(iter(ref_q))
+            picks: dict[str, int] = {}
+            for n in self.names:
+                q = self._pending[n]
+                # discard images too old to ever match this or a later reference stamp
+                while q and next(iter(q)) < t_ref - self.slop_ns:
+                    q.popitem(last=False)
+                    self.stats.dropped['unmatched'] += 1
+                best = min((s for s in q if abs(s - t_ref) <= self.slop_ns), key=lambda s: abs(s - t_ref),
+                           default=None)
+                if best is None:
+                    # a partner may still arrive unless this camera is already past the window
+                    if q and next(reversed(q)) > t_ref + self.slop_ns:
+                        ref_q.popitem(last=False)
+                        self.stats.dropped['unmatched'] += 1
+                        break
+                    return
+                picks[n] = best
+            else:
+                frame = _RigFrame(np.array([picks[n] for n in self.names], np.int64),
+                                  [self._pending[n].pop(picks[n]) for n in self.names])
+                self._add_frame(frame)
+
+    def _add_frame(self, frame: _RigFrame) -> None:
+        t = int(frame.stamps[self.ref])
+        if self._frames:
+            self._gaps.append(t - int(self._frames[-1].stamps[self.ref]))
+        self._last_frame_stamp = t
+        self.stats.rig_frames += 1
+        self._frames.append(frame)
+        s = self.cfg.frame_stride
+        if len(self._frames) == 2 * s + 1:
+            self._waiting.append((self._frames[0], self._frames[s], self._frames[2 * s]))
+            self._flush_waiting(final=False)
+
+    def _flush_waiting(self, final: bool) -> None:
+        while self._waiting:
+            prev, cur, nxt = self._waiting[0]
+            lo, hi = int(prev.stamps.min()), int(nxt.stamps.max())
+            if not self.velocity.covers(lo, hi):
+                if self.velocity.latest < hi and not final:
+                    return  # wait for velocity to catch up
+                self._waiting.popleft()
+                self.stats.dropped['no_odometry'] += 1
+                continue
+            self._waiting.popleft()
+            self._emit(prev, cur, nxt)
+
+    def _emit(self, prev: _RigFrame, cur: _RigFrame, nxt: _RigFrame) -> None:
+        t0 = int(cur.stamps[self.ref])
+        v, w = self.velocity.at(t0)
+        if self._gaps:
+            median = float(np.median(self._gaps)) * self.cfg.frame_stride
+            span = max(t0 - int(prev.stamps[self.ref]), int(nxt.stamps[self.ref]) - t0)
+            if span > self.cfg.max_gap_factor * median:
+                self.stats.dropped['gap'] += 1
+                return
+        if abs(v) < self.cfg.min_speed:
+            self.stats.dropped['stopped'] += 1
+            return
+        if v < 0 and not self.cfg.allow_reverse:
+            self.stats.dropped['reversing'] += 1
+            return
+        dist = np.array([[self.velocity.distance(int(prev.stamps[i]), int(cur.stamps[i])),
+                          self.velocity.distance(int(cur.stamps[i]), int(nxt.stamps[i]))]
+                         for i in range(len(self.names))])
+        images = np.stack([np.stack([prev.images[i], cur.images[i], nxt.images[i]])
+                           for i in range(len(self.names))])
+        K = np.stack([self.K[n] for n in self.names])
+        self.stats.samples += 1
+        self.sink(Sample(images, K, dist, t0, v, w))

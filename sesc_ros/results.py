@@ -1,0 +1,184 @@
+"""The results folder: calibration YAML, URDF snippet, static_transform_publisher lines, JSON
+report and a convergence plot. Every transform states its direction."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .evaluation import CameraError, extrinsic_errors, format_table, mean_errors
+from .groundtruth import GroundTruth
+from .trainer import Snapshot
+from .transforms import matrix_from_quaternion, quaternion_from_matrix, rotation_angle_deg, rpy_from_matrix, transform
+
+FORMAT = 'sesc_calibration/1'
+DIRECTION = ('pose_in_ref: pose of the camera optical frame in the reference camera optical frame '
+             '(parent = reference frame_id, child = camera frame_id; maps camera points into the reference '
+             'frame). T_cam_from_ref is its inverse (SESC E_i).')
+
+
+def _pose_entry(E: np.ndarray) -> dict:
+    pose = np.linalg.inv(E)
+    return {'xyz': [round(float(v), 6) for v in pose[:3, 3]],
+            'quaternion_xyzw': [round(float(v), 9) for v in quaternion_from_matrix(pose[:3, :3])],
+            'rpy_deg': [round(math.degrees(v), 4) for v in rpy_from_matrix(pose[:3, :3])]}
+
+
+def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
+                  prior: dict[str, np.ndarray] | None, data_used: dict,
+                  ground_truth: GroundTruth | None = None, log: list[dict] | None = None,
+                  stage_names: list[str] | None = None) -> dict:
+    """Write every result file into ``out_dir``; returns the report dict."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frame = {c.name: c.frame_id for c in cameras}
+    ref_frame = frame[reference]
+    q = snap.quality
+    cams = []
+    for c in cameras:
+        E = snap.extrinsics[c.name]
+        entry = {'name': c.name, 'frame_id': c.frame_id, 'parent_frame_id': ref_frame,
+                 'pose_in_ref': _pose_entry(E),
+                 'T_cam_from_ref': [[round(float(v), 9) for v in row] for row in E]}
+        if prior and c.name in prior:
+            P = prior[c.name]
+            entry['prior_pose_in_ref'] = _pose_entry(P)
+            entry['change_from_prior'] = {'translation_m': round(float(np.linalg.norm(E[:3, 3] - P[:3, 3])), 6),
+                                          'rotation_deg': round(rotation_angle_deg(E[:3, :3], P[:3, :3]), 4)}
+        if c.name != reference:
+            entry['uncertainty'] = {'rotation_spread_deg': round(q.rot_spread_deg.get(c.name, float('nan')), 5),
+                                    'translation_spread_m': round(q.trans_spread_m.get(c.name, float('nan')), 6),
+                                    'what': 'RMS spread of the estimate over the last window of steps'}
+        cams.append(entry)
+    doc = {
+        'format': FORMAT, 'direction': DIRECTION, 'reference': reference, 'reference_frame_id': ref_frame,
+        'stage_reached': snap.stage, 'finished': snap.finished, 'steps': snap.global_step,
+        'converged': q.converged, 'convergence_reason': q.reason,
+        'quality': {'loss_trend_per_window': round(q.loss_trend, 5), 'mean_speed_mps': round(q.mean_speed, 3),
+                    'turning_fraction': round(q.turning_fraction, 3),
+                    'rotation_change_deg_last_window': {k: round(v, 5) for k, v in q.rot_change_deg.items()},
+                    'translation_change_m_last_window': {k: round(v, 6) for k, v in q.trans_change_m.items()}},
+        'data_used': data_used, 'cameras': cams,
+    }
+    (out_dir / 'calibration.yaml').write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
+    (out_dir / 'calibration.urdf.xml').write_text(urdf_snippet(snap.extrinsics, cameras, reference))
+    (out_dir / 'static_transforms.sh').write_text(static_transform_lines(snap.extrinsics, cameras, reference))
+    report = dict(doc)
+    if ground_truth is not None:
+        errs = extrinsic_errors(snap.extrinsics, ground_truth.extrinsics(), reference)
+        t, r = mean_errors(errs)
+        report['errors_vs_ground_truth'] = {'cameras': [asdict(e) for e in errs],
+                                            'mean_translation_m': t, 'mean_rotation_deg': r}
+    (out_dir / 'report.json').write_text(json.dumps(report, indent=2))
+    if log:
+        plot_convergence(out_dir / 'convergence.png', log, reference, ground_truth, stage_names or [])
+    return report
+
+
+def urdf_snippet(E: dict[str, np.ndarray], cameras: list, reference: str) -> str:
+    frame = {c.name: c.frame_id for c in cameras}
+    lines = ['<!-- sesc_ros calibration: origin = pose of the child (camera optical frame) in the parent',
+             '     (reference camera optical frame), URDF fixed-axis rpy in radians. -->']
+    for c in cameras:
+        if c.name == reference:
+            continue
+        pose = np.linalg.inv(E[c.name])
+        xyz = ' '.join(f'{v:.6f}' for v in pose[:3, 3])
+        rpy = ' '.join(f'{v:.6f}' for v in rpy_from_matrix(pose[:3, :3]))
+        lines += [f'<joint name="{frame[reference]}_to_{c.frame_id}" type="fixed">',
+                  f'  <parent link="{frame[reference]}"/>', f'  <child link="{c.frame_id}"/>',
+                  f'  <origin xyz="{xyz}" rpy="{rpy}"/>', '</joint>']
+    return '\n'.join(lines) + '\n'
+
+
+def static_transform_lines(E: dict[str, np.ndarray], cameras: list, reference: str) -> str:
+    frame = {c.name: c.frame_id for c in cameras}
+    lines = ['#!/bin/sh', '# pose of each camera in the reference camera frame (parent -> child)']
+    for c in cameras:
+        if c.name == reference:
+            continue
+        pose = np.linalg.inv(E[c.name])
+        x, y, z = pose[:3, 3]
+        qx, qy, qz, qw = quaternion_from_matrix(pose[:3, :3])
+        lines.append(f'ros2 run tf2_ros static_transform_publisher --x {x:.6f} --y {y:.6f} --z {z:.6f} '
+                     f'--qx {qx:.9f} --qy {qy:.9f} --qz {qz:.9f} --qw {qw:.9f} '
+                     f'--frame-id {frame[reference]} --child-frame-id {c.frame_id} &')
+    return '\n'.join(lines) + '\nwait\n'
+
+
+def read_calibration(path: Path) -> tuple[str, dict[str, np.ndarray]]:
+    """(reference, name -> T_cam_from_ref) from a calibration.yaml or a results folder."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / 'calibration.yaml'
+    if not path.exists():
+        raise FileNotFoundError(f'result: {path} does not exist')
+    doc = yaml.safe_load(path.read_text()) or {}
+    if doc.get('format') != FORMAT:
+        raise ValueError(f'result {path}: format must be {FORMAT!r}, got {doc.get("format")!r}')
+    out = {}
+    for c in doc['cameras']:
+        if 'T_cam_from_ref' in c:
+            out[c['name']] = np.asarray(c['T_cam_from_ref'], float)
+        else:
+            p = c['pose_in_ref']
+            pose = transform(matrix_from_quaternion(p['quaternion_xyzw']), np.asarray(p['xyz']))
+            out[c['name']] = np.linalg.inv(pose)
+    return doc['reference'], out
+
+
+def evaluate_table(result: Path, gt: GroundTruth) -> tuple[str, list[CameraError]]:
+    reference, pred = read_calibration(result)
+    if reference != gt.reference:
+        raise ValueError(f'result reference {reference!r} differs from the ground truth reference {gt.reference!r}')
+    errs = extrinsic_errors(pred, gt.extrinsics(), reference)
+    return format_table(errs, f'errors of {result} against ground truth (T_cam<-ref, reference {reference})'), errs
+
+
+def plot_convergence(path: Path, log: list[dict], reference: str, gt: GroundTruth | None,
+                     stage_names: list[str]) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    steps = np.array([r['global_step'] for r in log])
+    names = [n for n in log[-1]['extrinsics'] if n != reference]
+    fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
+    E_gt = gt.extrinsics() if gt else None
+    for n in names:
+        Es = np.array([r['extrinsics'][n] for r in log])
+        if E_gt is not None:
+            G = E_gt[n]
+            t = np.linalg.norm(Es[:, :3, 3] - G[:3, 3], axis=1)
+            cos = np.clip((np.einsum('kij,ij->k', Es[:, :3, :3], G[:3, :3]) - 1) / 2, -1, 1)
+            axes[0].semilogy(steps, np.degrees(np.arccos(cos)) + 1e-4, label=n)
+            axes[1].semilogy(steps, t + 1e-5, label=n)
+        else:
+            ref0 = Es[0]
+            cos = np.clip((np.einsum('kij,ij->k', Es[:, :3, :3], ref0[:3, :3]) - 1) / 2, -1, 1)
+            axes[0].plot(steps, np.degrees(np.arccos(cos)), label=n)
+            axes[1].plot(steps, np.linalg.norm(Es[:, :3, 3] - ref0[:3, 3], axis=1), label=n)
+    axes[0].set_ylabel('rotation error [deg]' if E_gt is not None else 'rotation change from start [deg]')
+    axes[1].set_ylabel('translation error [m]' if E_gt is not None else 'translation change from start [m]')
+    total = np.array([r['losses'].get('total', np.nan) for r in log])
+    axes[2].semilogy(steps, np.abs(total) + 1e-9, color='k', lw=0.8)
+    axes[2].set_ylabel('stage loss')
+    axes[2].set_xlabel('step')
+    stages = [r['stage'] for r in log]
+    for i in range(1, len(stages)):
+        if stages[i] != stages[i - 1]:
+            for ax in axes:
+                ax.axvline(steps[i], color='grey', ls='--', lw=0.8)
+            axes[0].text(steps[i], axes[0].get_ylim()[1], f' {stages[i]}', va='top', fontsize=8)
+    if stages:
+        axes[0].text(steps[0], axes[0].get_ylim()[1], f' {stages[0]}', va='top', fontsize=8)
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[0].set_title('sesc_ros calibration convergence' + (' (errors vs ground truth)' if E_gt is not None else ''))
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

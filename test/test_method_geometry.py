@@ -1,0 +1,114 @@
+"""SESC conventions with ground truth: pose consistency, geodesic, rotation recovery from exact motion."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from conftest import dummy_sample
+
+from sesc_ros.geometry import (
+    axis_angle_to_matrix,
+    euler_to_matrix,
+    geodesic_angle,
+    invert_transform,
+    matrix_to_axis_angle,
+    matrix_to_euler,
+)
+from sesc_ros.losses.pose_consistency import ego_motion_in_reference, pose_consistency_loss
+from sesc_ros.sim.ground_truth_motion import camera_motion
+from sesc_ros.sim.rigs import ddad6
+from sesc_ros.sim.trajectory import make_trajectory
+from sesc_ros.trainer import Trainer
+
+
+def test_euler_and_axis_angle_round_trip():
+    g = torch.Generator().manual_seed(0)
+    e = (torch.rand(64, 3, generator=g, dtype=torch.float64) - 0.5) * torch.tensor([6.0, 3.0, 6.0], dtype=torch.float64)
+    R = euler_to_matrix(e)
+    assert torch.allclose(euler_to_matrix(matrix_to_euler(R)), R, atol=1e-12)
+    assert torch.allclose(R @ R.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand_as(R), atol=1e-12)
+    v = torch.randn(64, 3, generator=g, dtype=torch.float64)
+    v = v / v.norm(dim=-1, keepdim=True) * torch.rand(64, 1, generator=g, dtype=torch.float64) * 3.1
+    assert torch.allclose(matrix_to_axis_angle(axis_angle_to_matrix(v)), v, atol=1e-9)
+    near_pi = torch.tensor([[0.0, math.pi, 0.0]], dtype=torch.float64)
+    assert torch.allclose(axis_angle_to_matrix(matrix_to_axis_angle(axis_angle_to_matrix(near_pi))),
+                          axis_angle_to_matrix(near_pi), atol=1e-9)
+
+
+def test_euler_convention_is_rx_ry_rz():
+    e = torch.tensor([0.3, -0.2, 0.1], dtype=torch.float64)
+    c, s = torch.cos, torch.sin
+    Rx = torch.tensor([[1, 0, 0], [0, c(e[0]), -s(e[0])], [0, s(e[0]), c(e[0])]], dtype=torch.float64)
+    Ry = torch.tensor([[c(e[1]), 0, s(e[1])], [0, 1, 0], [-s(e[1]), 0, c(e[1])]], dtype=torch.float64)
+    Rz = torch.tensor([[c(e[2]), -s(e[2]), 0], [s(e[2]), c(e[2]), 0], [0, 0, 1]], dtype=torch.float64)
+    assert torch.allclose(euler_to_matrix(e), Rx @ Ry @ Rz)
+    # the backward init (pi, 0, pi) is a 180 deg turn about the camera's y axis
+    assert torch.allclose(euler_to_matrix(torch.tensor([math.pi, 0.0, math.pi], dtype=torch.float64)),
+                          torch.diag(torch.tensor([-1.0, 1.0, -1.0], dtype=torch.float64)), atol=1e-12)
+
+
+@pytest.mark.parametrize('theta', [1e-4, 0.3, math.pi - 1e-4])
+def test_geodesic_value_and_gradient(theta):
+    a = torch.tensor(theta, dtype=torch.float64, requires_grad=True)
+    R = euler_to_matrix(torch.stack([a * 0, a * 0, a]))
+    ang = geodesic_angle(R, torch.eye(3, dtype=torch.float64))
+    ang.backward()
+    assert ang.item() == pytest.approx(theta, rel=1e-6, abs=1e-9)
+    assert a.grad.item() == pytest.approx(1.0, abs=1e-3)
+
+
+def test_geodesic_is_finite_at_zero_and_pi():
+    for theta in (0.0, math.pi):
+        a = torch.tensor(theta, dtype=torch.float64, requires_grad=True)
+        ang = geodesic_angle(euler_to_matrix(torch.stack([a * 0, a, a * 0])), torch.eye(3, dtype=torch.float64))
+        ang.backward()
+        assert torch.isfinite(ang) and torch.isfinite(a.grad)
+
+
+def _exact_motion(rig, seconds=12.0, n=24, seed=2):
+    traj = make_trajectory('urban', seconds + 1, seed=seed)
+    times = np.linspace(0.5, seconds, n)
+    return np.stack([camera_motion(rig, traj, t, 0.1) for t in times])  # (B, N, 2, 4, 4)
+
+
+def test_true_extrinsics_make_all_ego_motions_agree():
+    rig = ddad6()
+    E = torch.from_numpy(np.stack([rig.extrinsics()[c.name] for c in rig.cameras]))
+    P = torch.from_numpy(_exact_motion(rig, n=6))
+    C = ego_motion_in_reference(E[None, :, None], P)
+    assert torch.allclose(C, C[:, :1].expand_as(C), atol=1e-9)
+    loss, parts = pose_consistency_loss(E, P, 0)
+    assert parts['pc_trans'].item() < 1e-12
+    # the geodesic's floor is acos(1 - eps) = 1.4e-6 rad per term (5 cameras x 2 contexts)
+    assert parts['pc_rot'].item() < 10 * 1.5e-6
+    # and a wrong extrinsic is penalised
+    E_bad = E.clone()
+    E_bad[2, :3, :3] = euler_to_matrix(torch.tensor([0.0, 0.05, 0.0], dtype=torch.float64)) @ E_bad[2, :3, :3]
+    assert pose_consistency_loss(E_bad, P, 0)[0].item() > 1e-5
+
+
+def test_stage2_recovers_rotations_from_exact_motion(tiny_config):
+    """The trainer's stage 2 (pose consistency, SGD 0.1, from zero / (pi, 0, pi)) fed exact
+    ego-motion recovers every rotation, the backward cameras included, to < 0.1 deg."""
+    rig = ddad6()
+    names = [c.name for c in rig.cameras]
+    cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end']})
+    trainer = Trainer(cfg, names, [dummy_sample(len(names))])
+    trainer._motion = torch.from_numpy(_exact_motion(rig, seconds=16.0, n=48))
+    start = trainer.rig.as_numpy()
+    assert math.degrees(geodesic_angle(torch.from_numpy(start['back'][:3, :3]),
+                                       torch.from_numpy(rig.extrinsics()['back'][:3, :3]))) < 10  # (pi, 0, pi) init
+    trainer.run()
+    gt, est = rig.extrinsics(), trainer.rig.as_numpy()
+    for n in names[1:]:
+        R_err = math.degrees(geodesic_angle(torch.from_numpy(est[n][:3, :3]), torch.from_numpy(gt[n][:3, :3])))
+        assert R_err < 0.1, (n, R_err)
+
+
+def test_inverse_transform():
+    T = torch.eye(4, dtype=torch.float64)
+    T[:3, :3] = euler_to_matrix(torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64))
+    T[:3, 3] = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
+    assert torch.allclose(invert_transform(T) @ T, torch.eye(4, dtype=torch.float64), atol=1e-12)

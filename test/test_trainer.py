@@ -1,0 +1,97 @@
+"""Trainer behaviour: frozen modules stay frozen, checkpoints resume exactly, threads stop cleanly."""
+
+import time
+
+import numpy as np
+import torch
+from conftest import dummy_sample
+
+from sesc_ros.trainer import Trainer, TrainerThread
+
+CAMS = [{'name': 'front', 'neighbors': ['left']}, {'name': 'left', 'neighbors': ['front']},
+        {'name': 'back', 'backward': True}]
+SHORT = {'monodepth': {'steps': 3}, 'rotation': {'steps': 3}, 'extrinsics': {'steps': 3}, 'end_to_end': {'steps': 2}}
+
+
+def _trainer(tiny_config, tmp_path=None, **train):
+    cfg = tiny_config(CAMS, {'stages': SHORT, 'checkpoint_every': 0, **train})
+    source = [dummy_sample(3, seed=i) for i in range(4)]
+    return Trainer(cfg, ['front', 'left', 'back'], source, checkpoint_dir=tmp_path)
+
+
+def _state(trainer):
+    return {k: v.detach().clone() for k, v in trainer.model.state_dict().items()}
+
+
+def test_frozen_modules_change_no_parameter_and_no_batchnorm_statistic(tiny_config):
+    tr = _trainer(tiny_config)
+    for _ in range(3):
+        tr.step()  # stage 1 trains the networks
+    assert tr.stage.name == 'rotation'
+    before = _state(tr)
+    for _ in range(3):
+        tr.step()  # stage 2: networks frozen
+    assert tr.stage.name == 'extrinsics'
+    after = _state(tr)
+    for k in before:
+        if k.startswith(('depth_net', 'pose_net')):
+            assert torch.equal(before[k], after[k]), k
+    assert not torch.equal(before['rig.euler'], after['rig.euler'])
+    before = after
+    for _ in range(3):
+        tr.step()  # stage 3: depth frozen, pose and extrinsics train
+    after = _state(tr)
+    assert all(torch.equal(before[k], after[k]) for k in before if k.startswith('depth_net'))
+    assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith('pose_net'))
+    assert any('running_mean' in k for k in before)
+
+
+def test_resumed_run_matches_uninterrupted(tiny_config, tmp_path):
+    full = _trainer(tiny_config)
+    for _ in range(8):
+        full.step()
+    first = _trainer(tiny_config, tmp_path)
+    for _ in range(4):  # stops inside stage 2 (after a stage boundary)
+        first.step()
+    first.save_checkpoint()
+    resumed = _trainer(tiny_config, tmp_path)
+    resumed.load_checkpoint(tmp_path / 'checkpoint.pt')
+    assert resumed.global_step == 4 and resumed.stage.name == 'rotation'
+    for _ in range(4):
+        resumed.step()
+    a, b = _state(full), _state(resumed)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert np.array_equal(full.snapshot().extrinsics['back'], resumed.snapshot().extrinsics['back'])
+
+
+def test_checkpoint_write_is_atomic(tiny_config, tmp_path):
+    tr = _trainer(tiny_config, tmp_path)
+    tr.step()
+    path = tr.save_checkpoint()
+    assert path.exists() and not path.with_suffix('.pt.tmp').exists()
+    state = torch.load(path, weights_only=True)
+    assert state['format'] == 'sesc_checkpoint/1'
+
+
+def test_background_thread_trains_and_stops(tiny_config):
+    tr = _trainer(tiny_config)
+    th = TrainerThread(tr, idle_s=0.01)
+    th.start()
+    deadline = time.monotonic() + 60
+    while tr.snapshot().global_step < 3 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    th.stop()
+    assert not th.alive and th.error is None
+    assert tr.snapshot().global_step >= 3
+
+
+def test_no_convergence_claim_without_motion(tiny_config):
+    tr = _trainer(tiny_config)
+    tr.source[:] = [dummy_sample(3, seed=i) for i in range(4)]
+    for s in tr.source:
+        s.yaw_rate = 0.0  # straight driving only
+    while not tr.finished:
+        tr.step()
+    q = tr.snapshot().quality
+    assert not q.converged and 'straight' in q.reason
