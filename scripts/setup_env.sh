@@ -21,7 +21,7 @@ echo "[setup] creating $venv"
 # `colcon build --symlink-install`: index marker, package.xml, config/ and launch/ as symlinks.
 mkdir -p "$venv/share/ament_index/resource_index/packages" "$venv/share/sesc_ros"
 ln -sfn "$root/resource/sesc_ros" "$venv/share/ament_index/resource_index/packages/sesc_ros"
-for item in package.xml config launch; do ln -sfn "$root/$item" "$venv/share/sesc_ros/$item"; done
+for item in package.xml config launch checkpoints; do ln -sfn "$root/$item" "$venv/share/sesc_ros/$item"; done
 # pip puts console scripts in bin/; `ros2 run` looks in <prefix>/lib/<package>/ (colcon does this via setup.cfg).
 mkdir -p "$venv/lib/sesc_ros"
 install -m 755 "$venv/bin/calibrator" "$venv/lib/sesc_ros/calibrator"

@@ -24,7 +24,7 @@ def _simulate(args: argparse.Namespace) -> int:
                     compressed=not args.raw, prior_noise_deg=args.prior_noise_deg,
                     prior_noise_m=args.prior_noise_m, depth=args.depth, workers=args.workers,
                     noise_std=args.noise, stamp_jitter_ms=args.jitter_ms, speed_noise_std=args.speed_noise,
-                    speed_bias=args.speed_bias, parked_cars=not args.no_parked_cars)
+                    speed_bias=args.speed_bias, parked_cars=not args.no_parked_cars, storage=args.storage)
     try:
         out = simulate(cfg, Path(args.out), progress=not args.quiet, overwrite=args.overwrite)
     except (RigError, ValueError, FileExistsError) as exc:
@@ -95,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--no-parked-cars', action='store_true')
     sim.add_argument('--depth', action='store_true', help='also write ground-truth depth maps (depth.npz)')
     sim.add_argument('--workers', type=int, default=0, help='render processes (0: up to 2)')
+    sim.add_argument('--storage', default='mcap', help='rosbag2 storage: mcap (default) or sqlite3')
     sim.add_argument('--overwrite', action='store_true')
     sim.add_argument('--quiet', action='store_true', help='no progress bar')
     sim.set_defaults(handler=_simulate)

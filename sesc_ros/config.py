@@ -121,6 +121,24 @@ class Config:
             raise ConfigError('train.batch_size/threads: must be >= 1')
 
 
+def resolve_data_path(path: str) -> Path:
+    """A project file named relative to the checkout or the installed share (e.g. checkpoints/)."""
+    p = Path(path).expanduser()
+    if p.is_absolute() or p.exists():
+        return p
+    candidates = [Path(__file__).resolve().parents[1] / p]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.insert(0, Path(get_package_share_directory('sesc_ros')) / p)
+    except Exception:  # not in an ament prefix: the checkout is the only other place
+        pass
+    for c in candidates:
+        if c.exists():
+            return c
+    raise ConfigError(f'{path}: not found (looked in {", ".join(str(c) for c in [p, *candidates])})')
+
+
 def _coerce(value: Any, tp: Any, where: str) -> Any:
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .config import Config
+from .config import Config, resolve_data_path
 from .curriculum import Stage, build_curriculum
 from .geometry import make_transform
 from .losses.pose_consistency import eliminate_translation, pose_consistency_loss
@@ -83,7 +83,7 @@ class Trainer:
         self._lock = threading.Lock()
         self._snapshot = self._make_snapshot({}, 0.0)
         if cfg.train.init_checkpoint:
-            self.load_networks(cfg.train.init_checkpoint)
+            self.load_networks(resolve_data_path(cfg.train.init_checkpoint))
 
     # ---- stage handling -------------------------------------------------------------------------
     @property

@@ -85,6 +85,8 @@ def read_tf_static(reader: AnyReader, topic: str = '/tf_static') -> dict[str, tu
     """child frame -> (parent frame, T_parent_child) from every /tf_static message."""
     conns = [c for c in reader.connections if c.topic == topic]
     edges: dict[str, tuple[str, np.ndarray]] = {}
+    if not conns:  # (an empty connection list would make rosbags yield every message)
+        return edges
     for conn, _, raw in reader.messages(connections=conns):
         msg = reader.deserialize(raw, conn.msgtype)
         for tf in msg.transforms:
@@ -126,6 +128,8 @@ class BagCameras:
 
 def _first_message(reader: AnyReader, topic: str):
     conns = [c for c in reader.connections if c.topic == topic]
+    if not conns:
+        return None
     for conn, _, raw in reader.messages(connections=conns):
         return reader.deserialize(raw, conn.msgtype)
     return None
@@ -211,6 +215,8 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
     by_topic[cfg.odometry_topic] = ('velocity', '')
     preparers: dict[str, ImagePreparer] = {}
     conns = [c for c in reader.connections if c.topic in by_topic]
+    if not conns:
+        raise BagError('bag: none of the configured topics are in the bag; it holds:\n' + describe_topics(reader))
     total = sum(c.msgcount for c in conns)
     done = 0
     try:

@@ -107,6 +107,7 @@ class IngestPipeline:
         self._frames: collections.deque[_RigFrame] = collections.deque(maxlen=2 * cfg.frame_stride + 1)
         self._waiting: collections.deque[tuple[_RigFrame, _RigFrame, _RigFrame]] = collections.deque()
         self._last_frame_stamp = -1
+        self._last_used: dict[str, int] = {}  # per camera: stamp of its image in the latest rig frame
         self._gaps: collections.deque[int] = collections.deque(maxlen=50)
         self.slop_ns = int(cfg.sync_slop_ms * 1e6)
 
@@ -135,12 +136,13 @@ class IngestPipeline:
             if name not in self.K:
                 self.stats.dropped['no_camera_info'] += 1
                 return
-            if stamp <= self._last_frame_stamp - self.slop_ns:
-                self.stats.dropped['out_of_order'] += 1
-                return
             q = self._pending[name]
-            if stamp in q:
+            last = self._last_used.get(name, -1)
+            if stamp in q or stamp == last:
                 self.stats.dropped['duplicate'] += 1
+                return
+            if stamp < last or stamp <= self._last_frame_stamp - self.slop_ns:
+                self.stats.dropped['out_of_order'] += 1
                 return
             q[stamp] = rgb
             self._match()
@@ -178,6 +180,7 @@ class IngestPipeline:
             else:
                 frame = _RigFrame(np.array([picks[n] for n in self.names], np.int64),
                                   [self._pending[n].pop(picks[n]) for n in self.names])
+                self._last_used.update(picks)
                 self._add_frame(frame)
 
     def _add_frame(self, frame: _RigFrame) -> None:

@@ -47,6 +47,7 @@ class SimConfig:
     parked_cars: bool = True
     depth: bool = False             # also save ground-truth depth maps
     workers: int = 0                # render processes (0: one per core, at most 2)
+    storage: str = 'mcap'           # rosbag2 storage plugin: mcap | sqlite3
 
     def validate(self) -> None:
         checks = [
@@ -57,6 +58,7 @@ class SimConfig:
             (0 <= self.noise_std < 0.5, f'noise_std: must be in [0, 0.5), got {self.noise_std}'),
             (0 <= self.gain_spread < 0.9, f'gain_spread: must be in [0, 0.9), got {self.gain_spread}'),
             (self.stamp_jitter_ms >= 0, f'stamp_jitter_ms: must be >= 0, got {self.stamp_jitter_ms}'),
+            (self.storage in ('mcap', 'sqlite3'), f'storage: must be mcap or sqlite3, got {self.storage!r}'),
         ]
         for ok, msg in checks:
             if not ok:
@@ -111,7 +113,8 @@ def simulate(cfg: SimConfig, out: Path, progress: bool = True, overwrite: bool =
     gains = 1.0 + rng.uniform(-cfg.gain_spread, cfg.gain_spread, len(rig.cameras))
     traj = make_trajectory(cfg.trajectory, cfg.seconds + 1.0, cfg.seed)
 
-    with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    plugin = StoragePlugin.MCAP if cfg.storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(out, version=9, storage_plugin=plugin) as writer:
         ts = bm.TYPESTORE
         img_type = 'sensor_msgs/msg/CompressedImage' if cfg.compressed else 'sensor_msgs/msg/Image'
         conns = {}
@@ -165,7 +168,7 @@ def simulate(cfg: SimConfig, out: Path, progress: bool = True, overwrite: bool =
                         msg = bm.image_msg(rgb, stamp, cam.frame_id)
                     writer.write(img_conn, stamp, ts.serialize_cdr(msg, img_type))
                     if cfg.depth:
-                        depth_maps[cam.name].append(depth.astype(np.float16))
+                        depth_maps[cam.name].append(np.minimum(depth, 1000.0).astype(np.float16))
                 bar.update(1)
         finally:
             bar.close()

@@ -1,0 +1,16 @@
+# sesc_ros configuration for a KITTI-like forward stereo pair (the simulator's `stereo` preset).
+calibrator:
+  ros__parameters:
+    reference: left
+    odometry_topic: /odom
+    cameras:
+      names: [left, right]
+      left:  {image_topic: /cameras/left/image_raw/compressed, info_topic: /cameras/left/camera_info,
+              frame_id: cam_left, neighbors: [right]}
+      right: {image_topic: /cameras/right/image_raw/compressed, info_topic: /cameras/right/camera_info,
+              frame_id: cam_right, neighbors: [left]}
+    model:
+      height: 64
+      width: 192
+    train:
+      threads: 1

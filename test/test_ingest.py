@@ -1,0 +1,143 @@
+"""Ingest: decoding, storage formats, motion gating, and clear errors or counted skips on bad input."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from bagtools import START, drive_messages, write_bag
+
+from sesc_ros import bag_messages as bm
+from sesc_ros.config import load_config
+from sesc_ros.ingest.bag_source import BagError, open_bag, replay, resolve_cameras
+from sesc_ros.ingest.decode import decode_compressed, decode_image
+from sesc_ros.ingest.pipeline import IngestPipeline
+from sesc_ros.sim.simulate import SimConfig, simulate
+
+RNG = np.random.default_rng(1)
+RGB = RNG.integers(0, 255, (5, 7, 3), dtype=np.uint8)
+
+
+@pytest.mark.parametrize('encoding', ['rgb8', 'bgr8', 'rgba8', 'bgra8', 'mono8', 'mono16'])
+def test_every_raw_encoding_decodes_to_the_right_pixels(encoding):
+    msg = bm.image_msg(RGB, 1, 'f', encoding)
+    out = decode_image(msg)
+    if encoding.startswith('mono'):
+        gray = cv2.cvtColor(RGB, cv2.COLOR_RGB2GRAY)
+        assert np.array_equal(out, np.repeat(gray[..., None], 3, 2))
+    else:
+        assert np.array_equal(out, RGB)
+
+
+def test_padded_rows_and_compressed_formats_decode():
+    msg = bm.image_msg(RGB, 1, 'f', 'rgb8')
+    padded = np.zeros((5, 7 * 3 + 3), np.uint8)
+    padded[:, :21] = RGB.reshape(5, 21)
+    msg.step, msg.data = 24, padded.reshape(-1)
+    assert np.array_equal(decode_image(msg), RGB)
+    png = bm.compressed_image_msg(RGB, 1, 'f', fmt='png')
+    assert np.array_equal(decode_compressed(png), RGB)
+    ramp = np.linspace(0, 1, 32)
+    smooth = np.stack([200 + 40 * ramp[None, :].repeat(32, 0), 90 + 60 * ramp[:, None].repeat(32, 1),
+                       np.full((32, 32), 30.0)], -1).astype(np.uint8)  # red-dominant: channel order shows
+    jpg = bm.compressed_image_msg(smooth, 1, 'f', fmt='jpeg', quality=98)
+    decoded = decode_compressed(jpg).astype(int)
+    assert np.abs(decoded - smooth).mean() < 3.0
+    assert np.abs(decoded[..., ::-1] - smooth).mean() > 50
+
+
+def _samples(path, cfg=None):
+    cfg = cfg or load_config()
+    out = []
+    with open_bag(path) as reader:
+        cams = resolve_cameras(reader, cfg)
+        stats = replay(reader, cfg, cams, out.append)
+    return out, stats
+
+
+def test_sqlite3_and_mcap_give_identical_samples(tmp_path):
+    base = dict(rig='stereo', seconds=0.6, workers=1, compressed=False)
+    a = simulate(SimConfig(**base, storage='mcap'), tmp_path / 'a', progress=False)
+    b = simulate(SimConfig(**base, storage='sqlite3'), tmp_path / 'b', progress=False)
+    assert any(p.suffix == '.db3' for p in b.iterdir())
+    cfg = load_config(None, ['model.height=64', 'model.width=192'])
+    sa, _ = _samples(a, cfg)
+    sb, _ = _samples(b, cfg)
+    assert len(sa) == len(sb) > 0
+    for x, y in zip(sa, sb, strict=True):
+        assert np.array_equal(x.images, y.images) and np.array_equal(x.dist, y.dist) and x.stamp_ns == y.stamp_ns
+
+
+def test_stop_is_gated_and_counted(tmp_path):
+    bag = write_bag(tmp_path / 'stop', drive_messages(12, speed=lambda f: 0.0 if 4 <= f <= 8 else 8.0))
+    cfg = load_config(None, ['model.height=64', 'model.width=64'])
+    samples, stats = _samples(bag, cfg)
+    assert stats.dropped['stopped'] >= 3
+    assert len(samples) + stats.dropped['stopped'] == stats.rig_frames - 2
+    assert all(abs(s.speed) >= cfg.ingest.min_speed for s in samples)
+    # distance travelled comes from the velocity integrated over the actual stamps
+    assert samples[0].dist[0, 1] == pytest.approx(0.8, rel=1e-6)
+
+
+def test_missing_topic_lists_what_the_bag_holds(tmp_path):
+    bag = write_bag(tmp_path / 'b', drive_messages(3))
+    cfg = load_config(None, ['model.height=64', 'model.width=64', 'odometry_topic=/wheel_odom'])
+    with pytest.raises(BagError, match='odometry_topic') as err, open_bag(bag) as reader:
+        resolve_cameras(reader, cfg)
+    assert '/odom' in str(err.value) and 'nav_msgs/msg/Odometry' in str(err.value)
+
+
+def test_corrupt_and_truncated_bags_give_clear_errors(tmp_path):
+    bag = simulate(SimConfig(rig='stereo', seconds=0.5, workers=1), tmp_path / 'ok', progress=False)
+    mcap = next(bag.glob('*.mcap'))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2])
+    cfg = load_config(None, ['model.height=64', 'model.width=192'])
+    with pytest.raises(BagError, match='bag'):
+        _samples(bag, cfg)
+    junk = tmp_path / 'junk.mcap'
+    junk.write_bytes(b'not a bag at all' * 10)
+    with pytest.raises(BagError, match='cannot open'):
+        _samples(junk, cfg)
+    with pytest.raises(BagError, match='does not exist'):
+        _samples(tmp_path / 'nope', cfg)
+
+
+def test_size_mismatch_nan_speed_duplicates_and_out_of_order_are_counted(tmp_path):
+    cfg = load_config(None, ['model.height=64', 'model.width=64'])
+    # camera_info says 80x64 but the images are 64x64
+    bag = write_bag(tmp_path / 'size', drive_messages(4, info_size=(80, 64)))
+    samples, stats = _samples(bag, cfg)
+    assert not samples and stats.dropped['size_mismatch'] == 8
+    bag = write_bag(tmp_path / 'nan', drive_messages(6, speed=lambda f: math.nan if f > 2 else 8.0))
+    samples, stats = _samples(bag, cfg)
+    assert stats.dropped['bad_velocity'] > 0
+    assert all(np.isfinite(s.dist).all() for s in samples)
+    # duplicate and out-of-order stamps (camera b repeats frame 2's stamp, then goes back in time)
+    order = {0: 0, 1: 1, 2: 2, 3: 2, 4: 1, 5: 5, 6: 6, 7: 7}
+    bag = write_bag(tmp_path / 'dup', drive_messages(8, stamp=lambda i, c: START + (order[i] if c == 'b' else i) * 10**8))
+    samples, stats = _samples(bag, cfg)
+    assert stats.dropped['duplicate'] + stats.dropped['out_of_order'] >= 2
+    assert all(np.all(np.diff([s.stamp_ns for s in samples]) > 0) for _ in [0])
+
+
+def test_pipeline_waits_for_velocity_and_counts_unmatched():
+    got = []
+    pipe = IngestPipeline(['a', 'b'], 'a', load_config().ingest, got.append,
+                          {'a': np.eye(3), 'b': np.eye(3)})
+    img = np.zeros((4, 4, 3), np.uint8)
+    for i in range(6):
+        pipe.add_image('a', START + i * 10**8, img)
+        if i != 1:  # camera b misses frame 1 ...
+            pipe.add_image('b', START + i * 10**8 + 5_000_000, img)
+        if i == 3:  # ... and sends one stray image 50 ms late (beyond the 15 ms slop)
+            pipe.add_image('b', START + i * 10**8 + 50_000_000, img)
+    assert pipe.stats.rig_frames == 5 and not got  # no velocity yet: triplets wait
+    assert pipe.stats.dropped['unmatched'] >= 1
+    for j in range(40):
+        pipe.add_velocity(START - 10**8 + j * 2 * 10**7, 5.0, 0.0)
+    pipe.finish()
+    assert pipe.stats.rig_frames == 5
+    assert pipe.stats.dropped['unmatched'] == 2  # a@1 and the stray b image
+    assert len(got) + pipe.stats.dropped['gap'] == pipe.stats.rig_frames - 2
+    assert got and got[-1].dist[0, 1] == pytest.approx(0.5, rel=1e-6)
