@@ -10,9 +10,24 @@ from pathlib import Path
 Handler = Callable[[argparse.Namespace], int]
 
 
+DEMO_BAG = 'bags/ddad6_urban_sample'
+DEMO_CONFIG = 'config/ddad6.yaml'
+# Stage lengths sized so that the demo finishes in about 10 minutes on 2 CPU cores; stage 1 starts
+# from the shipped networks checkpoint (see docs/checkpoints.md for the command that trains it).
+DEMO_OVERRIDES = ['train.stages.monodepth.steps=150', 'train.stages.rotation.steps=600',
+                  'train.stages.extrinsics.steps=250', 'train.stages.end_to_end.steps=100']
+
+
 def _demo(args: argparse.Namespace) -> int:
-    print('sesc demo: no calibration pipeline exists yet; nothing to demonstrate.', file=sys.stderr)
-    return 2
+    from .calibrate import calibrate
+    from .config import load_config, resolve_data_path
+
+    bag = resolve_data_path(DEMO_BAG)
+    cfg = load_config(resolve_data_path(DEMO_CONFIG), DEMO_OVERRIDES + args.set)
+    print(f'sesc demo: calibrating the 6-camera sample bag {bag} (simulated, with ground truth);\n'
+          f'  start: the bag\'s /tf_static nominal rig, perturbed by 3 deg / 0.10 m per camera\n'
+          f'  config: {DEMO_CONFIG} + {" ".join(DEMO_OVERRIDES)}', file=sys.stderr)
+    return calibrate(bag, cfg, args.out, None, False, not args.quiet)
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -74,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='sesc', description=__doc__)
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
     demo = sub.add_parser('demo', help='calibrate the bundled sample bag and print errors vs ground truth')
+    demo.add_argument('--out', default='results/demo')
+    demo.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
+    demo.add_argument('--quiet', action='store_true')
     demo.set_defaults(handler=_demo)
 
     sim = sub.add_parser('simulate', help='render a synthetic drive into a rosbag2 MCAP bag with ground truth')

@@ -154,8 +154,9 @@ class Trainer:
         self.stage_index += 1
         self.stage_step = 0
         self.optimizer = None
-        self.history.clear()
-        self.loss_history.clear()
+        if not self.finished:  # the last stage's window stays for the final quality signals
+            self.history.clear()
+            self.loss_history.clear()
         self.save_checkpoint()
 
     # ---- one step -------------------------------------------------------------------------------

@@ -39,3 +39,8 @@ def tiny_config():
         return config_from_dict({'cameras': cameras, 'model': m, 'train': train or {}})
 
     return make
+
+# one intra-op thread: tests never oversubscribe the 2 CI cores (subprocess tests run beside them)
+import torch  # noqa: E402
+
+torch.set_num_threads(1)

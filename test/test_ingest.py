@@ -115,7 +115,8 @@ def test_size_mismatch_nan_speed_duplicates_and_out_of_order_are_counted(tmp_pat
     assert all(np.isfinite(s.dist).all() for s in samples)
     # duplicate and out-of-order stamps (camera b repeats frame 2's stamp, then goes back in time)
     order = {0: 0, 1: 1, 2: 2, 3: 2, 4: 1, 5: 5, 6: 6, 7: 7}
-    bag = write_bag(tmp_path / 'dup', drive_messages(8, stamp=lambda i, c: START + (order[i] if c == 'b' else i) * 10**8))
+    stamps = lambda i, c: START + (order[i] if c == 'b' else i) * 10**8  # noqa: E731
+    bag = write_bag(tmp_path / 'dup', drive_messages(8, stamp=stamps))
     samples, stats = _samples(bag, cfg)
     assert stats.dropped['duplicate'] + stats.dropped['out_of_order'] >= 2
     assert all(np.all(np.diff([s.stamp_ns for s in samples]) > 0) for _ in [0])

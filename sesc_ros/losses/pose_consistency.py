@@ -37,8 +37,13 @@ def zero() -> Tensor:
     return torch.zeros((), dtype=torch.float64)
 
 
+# Ridge weight (sigma_motion / sigma_prior)^2: ~2 cm per-frame translation noise of the ego-motion
+# against a 0.5 m prior on how far a camera's translation may move from its initial value.
+TRANSLATION_PRIOR_WEIGHT = (0.02 / 0.5) ** 2
+
+
 def eliminate_translation(R_E: Tensor, P: Tensor, ref_index: int, t_init: Tensor,
-                          ridge: float = 1e-4) -> Tensor:
+                          ridge: float = 1e-4, prior_weight: float = TRANSLATION_PRIOR_WEIGHT) -> Tensor:
     """Translations ``t_E`` (N, 3) that minimise the pose-consistency translation term for fixed
     rotations ``R_E`` (N, 3, 3): ``sum |(R_P - I) t_E + t_P - R_E t_ref|^2``, ridge-regularised
     towards ``t_init`` (motion leaves the component along the rotation axis unobservable).
@@ -51,7 +56,7 @@ def eliminate_translation(R_E: Tensor, P: Tensor, ref_index: int, t_init: Tensor
     b = (R_E[None, :, None] @ t_ref[..., None])[..., 0] - tP   # (B, N, K, 3)
     AtA = (A.transpose(-1, -2) @ A).sum((0, 2))                # (N, 3, 3)
     Atb = (A.transpose(-1, -2) @ b[..., None])[..., 0].sum((0, 2))
-    lam = ridge * AtA.diagonal(dim1=-2, dim2=-1).sum(-1).clamp_min(1e-12)[:, None, None] / 3.0
+    lam = ridge * AtA.diagonal(dim1=-2, dim2=-1).sum(-1)[:, None, None] / 3.0 + prior_weight
     t = torch.linalg.solve(AtA + lam * eye, Atb + lam[..., 0] * t_init)
     mask = torch.ones(t.shape[0], 1, dtype=t.dtype, device=t.device)
     mask[ref_index] = 0.0

@@ -1,0 +1,59 @@
+"""Small convergence checks with ground truth (CI-sized): photometric stage-3 terms recover
+translation when depth and ego-motion are good."""
+
+import numpy as np
+import pytest
+import torch
+
+from sesc_ros.config import config_from_dict
+from sesc_ros.model import Forward, SescModel
+from sesc_ros.rig import LearnableRig
+from sesc_ros.sample import Sample, collate
+from sesc_ros.sim.ground_truth_motion import camera_motion
+from sesc_ros.sim.render import Renderer
+from sesc_ros.sim.rigs import stereo
+from sesc_ros.sim.trajectory import make_trajectory
+from sesc_ros.sim.world import build_world
+
+
+@pytest.fixture(scope='module')
+def stereo_scene():
+    W, H = 192, 64
+    rig = stereo(W, H)
+    traj = make_trajectory('urban', 8.0, seed=4)
+    renderer = Renderer(build_world(traj, seed=4))
+    samples, depths, motion = [], [], []
+    for t0 in (1.5, 3.5, 5.5):
+        imgs = np.zeros((2, 3, H, W, 3), np.uint8)
+        depth = np.zeros((2, 1, H, W), np.float32)
+        for i, cam in enumerate(rig.cameras):
+            for j, k in enumerate((-1, 0, 1)):
+                img, d = renderer.render(cam, traj.pose(t0 + 0.1 * k) @ cam.T_base_cam)
+                imgs[i, j] = (img * 255 + 0.5).astype(np.uint8)
+                if k == 0:
+                    depth[i, 0] = np.where(d > 0, d, 1000.0)  # sky at (nearly) infinity
+        samples.append(Sample(imgs, np.stack([c.K for c in rig.cameras]), np.ones((2, 2)), 0, 9.0, 0.1))
+        depths.append(depth)
+        motion.append(camera_motion(rig, traj, t0, 0.1))
+    return rig, samples, np.concatenate(depths), np.stack(motion)
+
+
+def test_spatial_loss_with_true_depth_recovers_translation(stereo_scene):
+    torch.manual_seed(0)
+    rig, samples, depth, motion = stereo_scene
+    cfg = config_from_dict({'cameras': [{'name': 'left', 'neighbors': ['right']}, {'name': 'right', 'neighbors': ['left']}],
+                            'model': {'height': 64, 'width': 192, 'scales': 1}})
+    gt = rig.extrinsics()
+    start = gt['right'].copy()
+    start[:3, 3] += np.array([0.08, -0.05, 0.06])  # 11 cm off
+    model = SescModel(cfg, LearnableRig(['left', 'right'], 'left', prior={'right': start}))
+    batch = collate(samples, torch.device('cpu'))
+    out = Forward([torch.from_numpy(depth)], torch.from_numpy(motion).float())
+    opt = torch.optim.Adam(model.rig.parameters(), lr=3e-3)
+    for _ in range(100):
+        loss = model.losses(batch, out, frozenset({'spatial'}))['spatial']
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    err = np.linalg.norm(model.rig.as_numpy()['right'][:3, 3] - gt['right'][:3, 3])
+    assert err < 0.03, err
