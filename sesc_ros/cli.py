@@ -10,7 +10,7 @@ from pathlib import Path
 Handler = Callable[[argparse.Namespace], int]
 
 
-DEMO_BAG = 'bags/ddad6_urban_sample'
+DEMO_BAG = 'bags/ddad6_sample'
 DEMO_CONFIG = 'config/ddad6.yaml'
 # Stage lengths sized so that the demo finishes in about 10 minutes on 2 CPU cores; stage 1 starts
 # from the shipped networks checkpoint (see docs/checkpoints.md for the command that trains it).

@@ -86,6 +86,20 @@ class TrainConfig:
 
 
 @dataclass
+class NodeConfig:
+    """Live-node settings (ROS parameters under ``node.*``)."""
+
+    publish_rate_hz: float = 1.0           # /sesc/extrinsics and /diagnostics timer
+    publish_tf_static: bool = False        # also publish the rig on /tf_static (off: never fights a URDF)
+    input_qos: str = 'sensor_data'         # sensor_data (best effort) | reliable (e.g. for bags replayed reliably)
+    stale_after_s: float = 2.0             # diagnostics go STALE when a camera is silent this long
+    min_samples: int = 20                  # samples buffered before the trainer starts
+    after_convergence: str = 'refine'      # refine (keep training at the last stage) | idle
+    load_on_start: str = ''                # a checkpoint.pt to resume from
+    save_dir: str = 'results/live'         # ~/save writes the results folder here
+
+
+@dataclass
 class Config:
     cameras: list[CameraConfig] = field(default_factory=list)
     reference: str = ''                    # reference camera name (default: the first camera)
@@ -95,6 +109,7 @@ class Config:
     ingest: IngestConfig = field(default_factory=IngestConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    node: NodeConfig = field(default_factory=NodeConfig)
     output_dir: str = 'results'
 
     @property
@@ -119,6 +134,12 @@ class Config:
             raise ConfigError(f'odometry_type: {self.odometry_type!r} is not Odometry or TwistStamped')
         if self.train.batch_size < 1 or self.train.threads < 1:
             raise ConfigError('train.batch_size/threads: must be >= 1')
+        if self.node.input_qos not in ('sensor_data', 'reliable'):
+            raise ConfigError(f'node.input_qos: sensor_data or reliable, got {self.node.input_qos!r}')
+        if self.node.after_convergence not in ('refine', 'idle'):
+            raise ConfigError(f'node.after_convergence: refine or idle, got {self.node.after_convergence!r}')
+        if self.node.publish_rate_hz <= 0:
+            raise ConfigError('node.publish_rate_hz: must be positive')
 
 
 def resolve_data_path(path: str) -> Path:

@@ -1,9 +1,17 @@
-"""The `calibrator` rclpy node (entry point of `ros2 run sesc_ros calibrator`)."""
+"""The `calibrator` rclpy node (entry point of `ros2 run sesc_ros calibrator`).
+
+Callbacks only decode and enqueue into the shared ingest pipeline; a background thread runs the
+curriculum; a timer publishes the latest snapshot on /sesc/extrinsics and /diagnostics.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+import threading
+import time
+
+import numpy as np
 
 USAGE = """\
 ros2 run sesc_ros calibrator [--ros-args --params-file config/<preset>.yaml ...]
@@ -11,6 +19,7 @@ ros2 run sesc_ros calibrator [--ros-args --params-file config/<preset>.yaml ...]
 Subscribes to N camera image + CameraInfo topics and odometry, runs the SESC curriculum
 in a background thread and publishes the pose of every camera in the reference camera's
 optical frame on /sesc/extrinsics (geometry_msgs/TransformStamped, latched), plus /diagnostics.
+Services: ~/save (write the results folder), ~/reset (restart the calibration).
 """
 
 
@@ -20,14 +29,282 @@ def _wants_help(argv: list[str]) -> bool:
     return any(a in ('-h', '--help') for a in user_args)
 
 
+def make_node_class():
+    """The node class (built lazily so that `--help` never imports rclpy or torch)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import TransformStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+    from std_srvs.srv import Trigger
+
+    from .ingest.decode import (
+        DecodeError,
+        ImagePreparer,
+        decode_camera_info,
+        decode_compressed,
+        decode_image,
+        decode_velocity,
+        stamp_ns,
+    )
+    from .ingest.pipeline import IngestPipeline
+    from .ingest.sample_buffer import SampleBuffer
+    from .results import write_results
+    from .ros_params import declare_config
+    from .trainer import Trainer, TrainerThread
+    from .transforms import quaternion_from_matrix, rpy_from_matrix
+
+    try:
+        from tf2_msgs.msg import TFMessage
+    except ImportError:  # not shipped as a PyPI wheel; present on every real ROS 2 install
+        TFMessage = None
+
+    class CalibratorNode(Node):
+        def __init__(self, **kwargs) -> None:
+            super().__init__('calibrator', **kwargs)
+            self.cfg = declare_config(self)
+            if not self.cfg.cameras:
+                raise ValueError('parameter cameras.names is empty: configure the rig (see config/ddad6.yaml)')
+            self.names = [c.name for c in self.cfg.cameras]
+            self.frame = {c.name: c.frame_id for c in self.cfg.cameras}
+            self.reference = self.cfg.reference_name
+            self.buffer = SampleBuffer(int(self.cfg.ingest.max_buffer_mb * 1e6))
+            self.pipeline = IngestPipeline(self.names, self.reference, self.cfg.ingest, self.buffer.append)
+            self.preparers: dict[str, ImagePreparer] = {}
+            self.last_image: dict[str, float] = {}
+            self.last_velocity: tuple[float, float] | None = None  # (speed, wall time)
+            self._start_trainer()
+            if self.cfg.node.load_on_start:
+                self.trainer.load_checkpoint(self.cfg.node.load_on_start)
+                self.get_logger().info(f'resumed from {self.cfg.node.load_on_start} at step {self.trainer.global_step}')
+            qos_in = qos_profile_sensor_data if self.cfg.node.input_qos == 'sensor_data' else QoSProfile(
+                depth=10, reliability=ReliabilityPolicy.RELIABLE)
+            for cam in self.cfg.cameras:
+                compressed = cam.image_topic.endswith('/compressed')
+                self.create_subscription(CompressedImage if compressed else Image, cam.image_topic,
+                                         lambda m, n=cam.name, c=compressed: self._on_image(n, m, c), qos_in)
+                self.create_subscription(CameraInfo, cam.info_topic, lambda m, n=cam.name: self._on_info(n, m), qos_in)
+            odom_type = Odometry
+            if self.cfg.odometry_type.endswith('TwistStamped'):
+                from geometry_msgs.msg import TwistStamped
+                odom_type = TwistStamped
+            self.create_subscription(odom_type, self.cfg.odometry_topic, self._on_velocity, qos_in)
+            # depth = number of cameras and every publish carries all of them: a late subscriber gets
+            # exactly the latest transform of each camera
+            latched = QoSProfile(depth=len(self.names), reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            self.pub_extrinsics = self.create_publisher(TransformStamped, '/sesc/extrinsics', latched)
+            self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+            self.pub_tf = None
+            if self.cfg.node.publish_tf_static:
+                if TFMessage is None:
+                    self.get_logger().error('node.publish_tf_static: tf2_msgs is not installed; /tf_static disabled')
+                else:
+                    self.pub_tf = self.create_publisher(TFMessage, '/tf_static', QoSProfile(
+                        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+            self.create_service(Trigger, '~/save', self._on_save)
+            self.create_service(Trigger, '~/reset', self._on_reset)
+            self._published: np.ndarray | None = None
+            self._last_publish = 0.0
+            self.timer = self.create_timer(1.0 / self.cfg.node.publish_rate_hz, self._on_timer)
+            self.get_logger().info(f'calibrating {len(self.names)} cameras (reference {self.reference}) on '
+                                   f'{self.trainer.device}; extrinsics on /sesc/extrinsics')
+
+        # ---- trainer lifecycle ------------------------------------------------------------------
+        def _start_trainer(self) -> None:
+            self.trainer = Trainer(self.cfg, self.names, self.buffer, checkpoint_dir=self.cfg.node.save_dir)
+            refine = self.cfg.train.stages.get('end_to_end')
+            steps = 0
+            if self.cfg.node.after_convergence == 'refine':
+                steps = refine.steps if refine and refine.steps else 300
+            self.thread = TrainerThread(self.trainer, min_samples=self.cfg.node.min_samples, refine_steps=steps)
+            self.thread.start()
+
+        def shutdown(self) -> None:
+            self.thread.stop()
+
+        # ---- callbacks: decode and enqueue only -------------------------------------------------
+        def _on_info(self, name: str, msg) -> None:
+            if name in self.preparers:
+                return
+            try:
+                intr = decode_camera_info(msg)
+            except DecodeError as exc:
+                self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
+                return
+            self.preparers[name] = ImagePreparer(intr, self.cfg.model.width, self.cfg.model.height)
+            self.pipeline.set_intrinsics(name, self.preparers[name].K)
+
+        def _on_image(self, name: str, msg, compressed: bool) -> None:
+            self.last_image[name] = time.monotonic()
+            prep = self.preparers.get(name)
+            if prep is None:
+                self.pipeline.drop('no_camera_info')
+                return
+            try:
+                rgb = decode_compressed(msg) if compressed else decode_image(msg)
+                self.pipeline.add_image(name, stamp_ns(msg), prep(rgb))
+            except DecodeError as exc:
+                self.pipeline.drop('size_mismatch' if 'camera_info says' in str(exc) else 'decode')
+                self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
+
+        def _on_velocity(self, msg) -> None:
+            try:
+                v, w = decode_velocity(msg, self.cfg.odometry_type)
+            except DecodeError:
+                self.pipeline.drop('bad_velocity')
+                return
+            self.last_velocity = (v, time.monotonic())
+            self.pipeline.add_velocity(stamp_ns(msg), v, w)
+
+        # ---- outputs ----------------------------------------------------------------------------
+        def _transforms(self, snap) -> list:
+            stamp = self.get_clock().now().to_msg()
+            out = []
+            for name in self.names:  # the reference itself too (identity): one message per camera
+                pose = np.linalg.inv(snap.extrinsics[name])  # pose of the camera in the reference frame
+                q = quaternion_from_matrix(pose[:3, :3])
+                msg = TransformStamped()
+                msg.header.stamp = stamp
+                msg.header.frame_id = self.frame[self.reference]
+                msg.child_frame_id = self.frame[name]
+                msg.transform.translation.x, msg.transform.translation.y, msg.transform.translation.z = (
+                    float(v) for v in pose[:3, 3])
+                (msg.transform.rotation.x, msg.transform.rotation.y, msg.transform.rotation.z,
+                 msg.transform.rotation.w) = (float(v) for v in q)
+                out.append(msg)
+            return out
+
+        def _on_timer(self) -> None:
+            snap = self.trainer.snapshot()
+            stacked = np.stack([snap.extrinsics[n] for n in self.names])
+            now = time.monotonic()
+            changed = self._published is None or not np.allclose(stacked, self._published, atol=1e-9)
+            if changed or now - self._last_publish > 10.0:
+                tfs = self._transforms(snap)
+                for msg in tfs:
+                    self.pub_extrinsics.publish(msg)
+                if self.pub_tf is not None:
+                    self.pub_tf.publish(TFMessage(transforms=tfs))
+                self._published, self._last_publish = stacked, now
+            self.pub_diag.publish(self._diagnostics(snap))
+
+        def _status(self, level, task: str, message: str, values: dict) -> DiagnosticStatus:
+            return DiagnosticStatus(level=level, name=f'{self.get_name()}: {task}', message=message,
+                                    hardware_id='sesc_ros',
+                                    values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+
+        def _diagnostics(self, snap) -> DiagnosticArray:
+            now = time.monotonic()
+            stale_s = self.cfg.node.stale_after_s
+            stats = self.pipeline.stats.as_dict()
+            q = snap.quality
+            values = {'stage': snap.stage, 'step': snap.global_step, 'samples_buffered': len(self.buffer),
+                      'samples_evicted': self.buffer.evicted, 'frames_received': sum(stats['images'].values()),
+                      'rig_frames': stats['rig_frames'], 'samples_used': stats['samples'],
+                      'loss': f'{snap.losses.get("total", float("nan")):.5f}',
+                      'rotation_change_deg': f'{max(q.rot_change_deg.values(), default=0.0):.4f}',
+                      'translation_change_m': f'{max(q.trans_change_m.values(), default=0.0):.5f}',
+                      'mean_speed_mps': f'{q.mean_speed:.2f}', 'turning_fraction': f'{q.turning_fraction:.2f}',
+                      'converged': q.converged, 'step_time_s': f'{snap.step_time_s:.3f}'}
+            values.update({f'dropped.{k}': v for k, v in stats['dropped'].items() if v})
+            inputs_stale = (not self.last_image or now - max(self.last_image.values()) > stale_s)
+            speed = self.last_velocity[0] if self.last_velocity else 0.0
+            if self.thread.error:
+                level, msg = DiagnosticStatus.ERROR, f'trainer failed: {self.thread.error}'
+            elif inputs_stale:
+                level, msg = DiagnosticStatus.STALE, f'no camera images for {stale_s:.1f} s'
+            elif abs(speed) < self.cfg.ingest.min_speed:
+                level, msg = DiagnosticStatus.WARN, (f'vehicle stopped ({speed:.2f} m/s < ingest.min_speed): '
+                                                     f'no supervision, samples gated')
+            elif snap.global_step > 0 and not q.converged and ('straight' in q.reason or 'stopped' in q.reason):
+                level, msg = DiagnosticStatus.WARN, q.reason
+            else:
+                level, msg = DiagnosticStatus.OK, q.reason
+            statuses = [self._status(level, 'trainer', msg, values)]
+            for name in self.names:
+                age = now - self.last_image[name] if name in self.last_image else float('inf')
+                pose = np.linalg.inv(snap.extrinsics[name])
+                cam_values = {'images': stats['images'].get(name, 0), 'last_image_age_s': f'{age:.2f}',
+                              'frame_id': self.frame[name], 'parent_frame_id': self.frame[self.reference],
+                              'xyz_m': ' '.join(f'{v:.4f}' for v in pose[:3, 3]),
+                              'rpy_deg': ' '.join(f'{np.degrees(v):.3f}' for v in rpy_from_matrix(pose[:3, :3])),
+                              'rotation_spread_deg': f'{q.rot_spread_deg.get(name, 0.0):.4f}',
+                              'translation_spread_m': f'{q.trans_spread_m.get(name, 0.0):.5f}'}
+                if age > stale_s:
+                    statuses.append(self._status(DiagnosticStatus.STALE, f'camera {name}',
+                                                 f'no image for {age:.1f} s', cam_values))
+                elif name not in self.preparers:
+                    statuses.append(self._status(DiagnosticStatus.WARN, f'camera {name}', 'no camera_info yet',
+                                                 cam_values))
+                else:
+                    statuses.append(self._status(DiagnosticStatus.OK, f'camera {name}', 'receiving', cam_values))
+            out = DiagnosticArray(status=statuses)
+            out.header.stamp = self.get_clock().now().to_msg()
+            return out
+
+        # ---- services ---------------------------------------------------------------------------
+        def _on_save(self, request, response):
+            try:
+                snap = self.trainer.snapshot()
+                data = {'source': 'live', 'ingest': self.pipeline.stats.as_dict(), 'samples_buffered': len(self.buffer),
+                        'samples_seen': snap.samples_seen, 'steps': snap.global_step}
+                write_results(self.cfg.node.save_dir, snap, self.cfg.cameras, self.reference, None, data,
+                              log=list(self.trainer.log), stage_names=[s.name for s in self.trainer.stages])
+                self.trainer.save_checkpoint()
+                response.success, response.message = True, f'results written to {self.cfg.node.save_dir}'
+            except Exception as exc:
+                response.success, response.message = False, f'{type(exc).__name__}: {exc}'
+            return response
+
+        def _on_reset(self, request, response):
+            self.thread.stop()
+            self._start_trainer()
+            response.success, response.message = True, 'calibration restarted (buffered samples kept)'
+            return response
+
+    return CalibratorNode
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if _wants_help(argv):
         argparse.ArgumentParser(prog='calibrator', usage=USAGE).print_help()
         return 0
-    print('calibrator: the live node is not implemented yet (see issue "The live node"); '
-          'use `sesc calibrate BAG` once available.', file=sys.stderr)
-    return 2
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+
+    rclpy.init(args=[sys.argv[0], *argv])
+    node = None
+    try:
+        node = make_node_class()()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'calibrator: error: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.shutdown()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+def spin_in_thread(node, context) -> tuple[threading.Thread, object]:
+    """Spin ``node`` on its own executor thread (tests and embedding)."""
+    from rclpy.executors import MultiThreadedExecutor
+
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    return thread, executor
 
 
 if __name__ == '__main__':

@@ -8,7 +8,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -228,6 +228,16 @@ class Trainer:
                 on_step(self.snapshot())
         return self.snapshot()
 
+    def continue_refining(self, steps: int) -> None:
+        """After the curriculum: re-open the last stage for ``steps`` more steps (live refinement)."""
+        if not self.finished:
+            return
+        last = self.stages[-1]
+        self.stages[-1] = replace(last, settings=replace(last.settings, steps=steps))
+        self.stage_index = len(self.stages) - 1
+        self.stage_step = 0
+        self.optimizer = None
+
     # ---- signals --------------------------------------------------------------------------------
     def _window_change(self) -> tuple[dict[str, float], dict[str, float]]:
         if len(self.history) < 2:
@@ -361,8 +371,9 @@ class Trainer:
 class TrainerThread:
     """Runs a trainer in the background; exceptions are kept for diagnostics, never raised."""
 
-    def __init__(self, trainer: Trainer, min_samples: int = 1, idle_s: float = 0.2) -> None:
+    def __init__(self, trainer: Trainer, min_samples: int = 1, idle_s: float = 0.2, refine_steps: int = 0) -> None:
         self.trainer, self.min_samples, self.idle_s = trainer, min_samples, idle_s
+        self.refine_steps = refine_steps  # > 0: keep refining in the last stage after the curriculum
         self.stop_event = threading.Event()
         self.error: str | None = None
         self._thread = threading.Thread(target=self._loop, name='sesc-trainer', daemon=True)
@@ -372,6 +383,8 @@ class TrainerThread:
 
     def _loop(self) -> None:
         while not self.stop_event.is_set():
+            if self.trainer.finished and self.refine_steps > 0:
+                self.trainer.continue_refining(self.refine_steps)
             if self.trainer.finished or len(self.trainer.source) < self.min_samples:
                 self.stop_event.wait(self.idle_s)
                 continue

@@ -41,7 +41,8 @@ def stereo_scene():
 def test_spatial_loss_with_true_depth_recovers_translation(stereo_scene):
     torch.manual_seed(0)
     rig, samples, depth, motion = stereo_scene
-    cfg = config_from_dict({'cameras': [{'name': 'left', 'neighbors': ['right']}, {'name': 'right', 'neighbors': ['left']}],
+    cams = [{'name': 'left', 'neighbors': ['right']}, {'name': 'right', 'neighbors': ['left']}]
+    cfg = config_from_dict({'cameras': cams,
                             'model': {'height': 64, 'width': 192, 'scales': 1}})
     gt = rig.extrinsics()
     start = gt['right'].copy()

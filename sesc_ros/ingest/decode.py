@@ -49,7 +49,9 @@ def decode_image(msg) -> np.ndarray:
 
 def decode_compressed(msg) -> np.ndarray:
     """sensor_msgs/CompressedImage (jpeg, png) -> (H, W, 3) uint8 RGB."""
-    buf = np.asarray(msg.data, dtype=np.uint8)
+    data = msg.data
+    buf = data if isinstance(data, np.ndarray) else np.frombuffer(bytes(data), np.uint8)
+    buf = buf.astype(np.uint8, copy=False).reshape(-1)
     img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
     if img is None:
         raise DecodeError(f'compressed image ({msg.format or "unknown format"}) could not be decoded')

@@ -139,6 +139,6 @@ topics:
   back_right: {image: /cameras/back_right/image_raw/compressed, camera_info: /cameras/back_right/camera_info}
   back: {image: /cameras/back/image_raw/compressed, camera_info: /cameras/back/camera_info}
 odometry_topic: /odom
-simulation: {rig: ddad6, width: null, height: null, seconds: 20.0, rate_hz: 10.0, odom_rate_hz: 50.0, trajectory: urban, seed: 0,
+simulation: {rig: ddad6, width: null, height: null, seconds: 20.0, rate_hz: 10.0, odom_rate_hz: 50.0, trajectory: stops, seed: 0,
   compressed: true, jpeg_quality: 92, gain_spread: 0.12, noise_std: 0.008, stamp_jitter_ms: 1.0, speed_noise_std: 0.02, speed_bias: 0.0,
-  prior_noise_deg: 3.0, prior_noise_m: 0.1, parked_cars: true, depth: true, workers: 1}
+  prior_noise_deg: 3.0, prior_noise_m: 0.1, parked_cars: true, depth: false, workers: 1, storage: mcap}

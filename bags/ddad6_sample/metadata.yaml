@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 20380000000
     message_count: 3433
-    path: ddad6_urban_sample.mcap
+    path: ddad6_sample.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
   message_count: 3433
   relative_file_paths:
-  - ddad6_urban_sample.mcap
+  - ddad6_sample.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000

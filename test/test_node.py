@@ -1,0 +1,147 @@
+"""The live node with real rclpy over localhost DDS: a bag played into it through publishers."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import TransformStamped
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo, CompressedImage
+from std_srvs.srv import Trigger
+
+from sesc_ros.groundtruth import read_ground_truth
+from sesc_ros.ingest.bag_source import open_bag
+from sesc_ros.node import make_node_class, spin_in_thread
+from sesc_ros.results import evaluate_table
+from sesc_ros.sim.simulate import SimConfig, simulate
+from sesc_ros.transforms import matrix_from_quaternion, transform
+
+TYPES = {'sensor_msgs/msg/CompressedImage': CompressedImage, 'sensor_msgs/msg/CameraInfo': CameraInfo,
+         'nav_msgs/msg/Odometry': Odometry}
+
+
+@pytest.fixture(scope='module')
+def stop_bag(tmp_path_factory):
+    cfg = SimConfig(rig='stereo', seconds=12.0, trajectory='stops', workers=1, seed=3)
+    return simulate(cfg, tmp_path_factory.mktemp('node') / 'stops', progress=False)
+
+
+def _params(save_dir):
+    cams = {'left': ['right'], 'right': ['left']}
+    p = [Parameter('cameras.names', value=list(cams)), Parameter('reference', value='left'),
+         Parameter('model.height', value=64), Parameter('model.width', value=192),
+         Parameter('model.encoder_channels', value=[8, 8, 8, 8, 8]),
+         Parameter('model.decoder_channels', value=[8, 8, 8, 8, 8]), Parameter('model.scales', value=1),
+         Parameter('node.input_qos', value='reliable'), Parameter('node.min_samples', value=5),
+         Parameter('node.publish_rate_hz', value=10.0), Parameter('node.save_dir', value=str(save_dir)),
+         Parameter('node.after_convergence', value='idle'), Parameter('train.checkpoint_every', value=0)]
+    for stage, steps in (('monodepth', 10), ('rotation', 50), ('extrinsics', 10), ('end_to_end', 5)):
+        p.append(Parameter(f'train.stages.{stage}.steps', value=steps))
+    for name, nb in cams.items():
+        p += [Parameter(f'cameras.{name}.image_topic', value=f'/cameras/{name}/image_raw/compressed'),
+              Parameter(f'cameras.{name}.info_topic', value=f'/cameras/{name}/camera_info'),
+              Parameter(f'cameras.{name}.frame_id', value=f'cam_{name}'),
+              Parameter(f'cameras.{name}.neighbors', value=nb)]
+    return p
+
+
+def _wait(cond, timeout):
+    deadline = time.monotonic() + timeout
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return cond()
+
+
+def test_node_end_to_end(stop_bag, tmp_path):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = make_node_class()(context=ctx, parameter_overrides=_params(tmp_path / 'live'))
+    spin_thread, executor = spin_in_thread(node, ctx)
+    player = rclpy.create_node('sesc_test_player', context=ctx)
+    diag_log: list[tuple[float, int, str]] = []  # (bag time, trainer level, message)
+    bag_time = [0.0]
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for s in msg.status:
+            if s.name.endswith('trainer'):
+                diag_log.append((bag_time[0], s.level[0] if isinstance(s.level, bytes) else s.level, s.message))
+
+    watcher = rclpy.create_node('sesc_test_watcher', context=ctx)
+    watcher.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    w_exec = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    w_exec.add_node(watcher)
+    w_thread = threading.Thread(target=w_exec.spin, daemon=True)
+    w_thread.start()
+    try:
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        with open_bag(stop_bag) as reader:
+            conns = [c for c in reader.connections if c.msgtype in TYPES]
+            pubs = {c.topic: player.create_publisher(TYPES[c.msgtype], c.topic, reliable) for c in conns}
+            assert _wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 20)
+            start_wall, first = time.monotonic(), None
+            for conn, t, raw in reader.messages(connections=conns):
+                first = first or t
+                bag_time[0] = (t - first) * 1e-9
+                delay = bag_time[0] / 2.0 - (time.monotonic() - start_wall)  # twice the recorded rate
+                if delay > 0:
+                    time.sleep(delay)
+                pubs[conn.topic].publish(deserialize_message(bytes(raw), TYPES[conn.msgtype]))
+        assert _wait(lambda: node.trainer.finished, 240), 'curriculum did not finish'
+        time.sleep(0.5)
+
+        # the stop was reported as WARN while the vehicle stood, driving again as OK
+        traj = np.loadtxt(stop_bag / 'trajectory.csv', delimiter=',')
+        t_rel, speed = (traj[:, 0] - traj[0, 0]) * 1e-9 + 0.2, traj[:, 4]  # bag time of each frame
+        stopped = t_rel[speed < 0.5]
+        moving_after = t_rel[(speed > 4.0) & (t_rel > stopped.max())]
+        during = [lvl for t, lvl, _ in diag_log if stopped.min() + 0.1 < t < stopped.max()]
+        after = [lvl for t, lvl, _ in diag_log if t > moving_after.min() + 0.5]
+        assert during and all(lvl == DiagnosticStatus.WARN[0] for lvl in during), diag_log
+        assert after and after[-1] == DiagnosticStatus.OK[0], diag_log[-5:]
+        assert node.pipeline.stats.dropped['stopped'] > 0
+
+        # a late subscriber still gets the latched extrinsics, frame ids and direction right
+        got: list[TransformStamped] = []
+        late = rclpy.create_node('sesc_test_late', context=ctx)
+        latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        late.create_subscription(TransformStamped, '/sesc/extrinsics', got.append, latched)
+        l_exec = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        l_exec.add_node(late)
+        deadline = time.monotonic() + 20
+        while len(got) < 2 and time.monotonic() < deadline:
+            l_exec.spin_once(timeout_sec=0.1)
+        by_child = {m.child_frame_id: m for m in got}
+        assert set(by_child) == {'cam_left', 'cam_right'} and len(got) == 2, [m.child_frame_id for m in got]
+        assert all(m.header.frame_id == 'cam_left' for m in got)
+        snap = node.trainer.snapshot()
+        tr = by_child['cam_right'].transform
+        pose = transform(matrix_from_quaternion([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w]),
+                         np.array([tr.translation.x, tr.translation.y, tr.translation.z]))
+        assert np.allclose(pose, np.linalg.inv(snap.extrinsics['right']), atol=1e-5)  # pose of child in parent
+
+        # ~/save writes a result that `sesc evaluate` reads
+        client = late.create_client(Trigger, '/calibrator/save')
+        assert client.wait_for_service(timeout_sec=10)
+        future = client.call_async(Trigger.Request())
+        while not future.done():
+            l_exec.spin_once(timeout_sec=0.1)
+        assert future.result().success, future.result().message
+        table, errs = evaluate_table(tmp_path / 'live', read_ground_truth(stop_bag / 'ground_truth.yaml'))
+        assert [e.name for e in errs] == ['right'] and 'average' in table
+        assert (tmp_path / 'live' / 'convergence.png').exists()
+    finally:
+        node.shutdown()
+        executor.shutdown()
+        w_exec.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    spin_thread.join(10)
+    assert not node.thread.alive
+    assert not [t for t in threading.enumerate() if t.name == 'sesc-trainer']
