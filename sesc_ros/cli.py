@@ -78,6 +78,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _convert(args: argparse.Namespace) -> int:
+    from .convert_kitti import convert_kitti
+
+    out = convert_kitti(args.drive_dir, args.out_bag)
+    print(f'wrote {out} (ground truth: {out / "ground_truth.yaml"})')
+    return 0
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--config', default=None, help='YAML config (plain or calibrator: ros__parameters: layout)')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
@@ -139,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument('result', help='calibration.yaml or a results folder')
     ev.add_argument('ground_truth', help='ground-truth YAML (format sesc_ground_truth/1)')
     ev.set_defaults(handler=_evaluate)
+
+    conv = sub.add_parser('convert', help='convert a dataset to a rosbag2 MCAP bag with ground truth')
+    conv.add_argument('format', choices=['kitti'], help='kitti: KITTI raw drive (rectified image_02/03 + OXTS)')
+    conv.add_argument('drive_dir', help='e.g. 2011_09_26/2011_09_26_drive_0023_sync')
+    conv.add_argument('out_bag')
+    conv.set_defaults(handler=_convert)
     return parser
 
 
@@ -151,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return handler(args)
-    except (ConfigError, BagError, FileNotFoundError, ValueError) as exc:
+    except (ConfigError, BagError, FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f'sesc {args.command}: error: {exc}', file=sys.stderr)
         return 2
 

@@ -32,6 +32,7 @@ class IngestConfig:
     sync_slop_ms: float = 15.0             # max header-stamp spread across cameras in one rig frame
     min_speed: float = 1.0                 # m/s; slower triplets are gated as "stopped/too slow"
     allow_reverse: bool = False            # reversing triplets are gated unless true
+    velocity_tolerance_ms: float = 60.0    # velocity may end this long before / start after a triplet (held)
     max_gap_factor: float = 1.8            # a triplet's frame gap may exceed the median by this factor
     frame_stride: int = 1                  # use every n-th rig frame as t-1 / t / t+1 neighbours
     use_prior: bool = True                 # start from /tf_static when the bag has it

@@ -117,18 +117,26 @@ class DepthNet(nn.Module):
 
 
 class PoseNet(nn.Module):
-    """Two frames stacked (earlier first) -> ``T_{later <- earlier}`` as axis-angle + translation."""
+    """Two frames stacked (earlier first) -> ``T_{later <- earlier}`` as axis-angle + translation.
+
+    Two pixel-coordinate channels are appended to the input (CoordConv): after global pooling a
+    CNN cannot otherwise tell expanding flow (camera moving forward) from contracting flow
+    (moving backward), which matters on rigs whose cameras face every direction.
+    """
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.encoder = ResNetEncoder(cfg.encoder_channels, cfg.encoder_blocks, in_channels=6)
+        self.encoder = ResNetEncoder(cfg.encoder_channels, cfg.encoder_blocks, in_channels=8)
         c = cfg.encoder_channels[-1]
         self.decoder = nn.Sequential(nn.Conv2d(c, c, 1), nn.ReLU(), nn.Conv2d(c, c, 3, 1, 1), nn.ReLU(),
                                      nn.Conv2d(c, c, 3, 1, 1), nn.ReLU(), nn.Conv2d(c, 6, 1))
 
     def forward(self, earlier: Tensor, later: Tensor) -> tuple[Tensor, Tensor]:
-        x = torch.cat([earlier, later], 1)
-        x = (x - 0.45) / 0.225
+        B, _, H, W = earlier.shape
+        ys = torch.linspace(-1.0, 1.0, H, device=earlier.device, dtype=earlier.dtype)
+        xs = torch.linspace(-1.0, 1.0, W, device=earlier.device, dtype=earlier.dtype)
+        coords = torch.stack(torch.meshgrid(ys, xs, indexing='ij')[::-1]).expand(B, 2, H, W)
+        x = torch.cat([(torch.cat([earlier, later], 1) - 0.45) / 0.225, coords], 1)
         out = 0.01 * self.decoder(self.encoder(x)[-1]).mean((2, 3))
         return out[:, :3], out[:, 3:]
 

@@ -76,8 +76,8 @@ class VelocityBuffer:
     def latest(self) -> int:
         return self.t[-1] if self.t else -1
 
-    def covers(self, a: int, b: int) -> bool:
-        return bool(self.t) and self.t[0] <= a and self.t[-1] >= b
+    def covers(self, a: int, b: int, tolerance: int = 0) -> bool:
+        return bool(self.t) and self.t[0] <= a + tolerance and self.t[-1] >= b - tolerance
 
     def at(self, stamp: int) -> tuple[float, float]:
         return float(np.interp(stamp, self.t, self.v)), float(np.interp(stamp, self.t, self.w))
@@ -110,6 +110,7 @@ class IngestPipeline:
         self._last_used: dict[str, int] = {}  # per camera: stamp of its image in the latest rig frame
         self._gaps: collections.deque[int] = collections.deque(maxlen=50)
         self.slop_ns = int(cfg.sync_slop_ms * 1e6)
+        self.tolerance_ns = int(cfg.velocity_tolerance_ms * 1e6)
 
     def set_intrinsics(self, name: str, K: np.ndarray) -> None:
         with self._lock:
@@ -199,7 +200,7 @@ class IngestPipeline:
         while self._waiting:
             prev, cur, nxt = self._waiting[0]
             lo, hi = int(prev.stamps.min()), int(nxt.stamps.max())
-            if not self.velocity.covers(lo, hi):
+            if not self.velocity.covers(lo, hi, self.tolerance_ns):
                 if self.velocity.latest < hi and not final:
                     return  # wait for velocity to catch up
                 self._waiting.popleft()
