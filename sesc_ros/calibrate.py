@@ -178,7 +178,9 @@ def pretrain(bags: list[str], cfg: Config, out: str | Path, steps: int, progress
     tcfg.stages['monodepth'] = replace(over, steps=steps)
     run_cfg = replace(first.cfg, train=tcfg)
     out = Path(out)
-    trainer = Trainer(run_cfg, [c.name for c in run_cfg.cameras], samples, checkpoint_dir=out.parent / 'pretrain_state')
+    # the rig prior only sets where each camera's pose bias starts (its nominal direction of travel)
+    trainer = Trainer(run_cfg, [c.name for c in run_cfg.cameras], samples, prior=first.cams.prior_extrinsics(),
+                      checkpoint_dir=out.parent / 'pretrain_state')
     state = out.parent / 'pretrain_state' / 'checkpoint.pt'
     if state.exists():
         trainer.load_checkpoint(state)

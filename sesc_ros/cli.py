@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -86,6 +87,26 @@ def _convert(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from . import bench
+
+    if args.what == 'render':
+        bench.bench_render()
+        return 0
+    if not args.bag:
+        print('sesc bench: error: BAG is required for ingest and accuracy', file=sys.stderr)
+        return 2
+    cfg = _load_cfg(args)
+    if args.what == 'ingest':
+        bench.bench_ingest(args.bag, cfg)
+        return 0
+    results = bench.bench_accuracy(args.bag, cfg, use_prior=not args.no_prior, ablations=not args.no_ablations,
+                                   depth=args.depth)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2, default=float))
+    return 0
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--config', default=None, help='YAML config (plain or calibrator: ros__parameters: layout)')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
@@ -153,6 +174,16 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument('drive_dir', help='e.g. 2011_09_26/2011_09_26_drive_0023_sync')
     conv.add_argument('out_bag')
     conv.set_defaults(handler=_convert)
+
+    b = sub.add_parser('bench', help='measurements: render / ingest speed, accuracy per stage with ablations')
+    b.add_argument('what', choices=['render', 'ingest', 'accuracy'])
+    b.add_argument('bag', nargs='?', default=None)
+    b.add_argument('--no-prior', action='store_true')
+    b.add_argument('--no-ablations', action='store_true')
+    b.add_argument('--depth', action='store_true', help='also depth metrics, SESC vs SESC-dagger (needs depth.npz)')
+    b.add_argument('--json', default=None, help='write all figures to this JSON file')
+    _add_config_args(b)
+    b.set_defaults(handler=_bench)
     return parser
 
 

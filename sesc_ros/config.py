@@ -84,6 +84,7 @@ class TrainConfig:
     stages: dict[str, StageConfig] = field(default_factory=dict)  # per-stage overrides by name
     init_checkpoint: str = ''              # networks from a checkpoint this project produced
     window: int = 50                       # steps for parameter-change / loss-trend signals
+    use_extrinsics: bool = True            # false: SESC-dagger ablation (no spatial / pose-consistency terms)
 
 
 @dataclass
@@ -179,6 +180,8 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         return {str(k): _coerce(v, vt, f'{where}.{k}') for k, v in value.items()}
     if origin in (typing.Union, types.UnionType):
         return value
+    if value is None and tp is str:  # `key=` on the command line
+        return ''
     try:
         if tp is bool:
             if isinstance(value, str):

@@ -48,6 +48,10 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
     for stage in STAGES:
         if stage.name in train.skip_stages:
             continue
+        if not train.use_extrinsics:  # SESC-dagger: extrinsics never used, only the per-camera terms
+            if stage.train_extrinsics and not stage.train_depth:
+                continue
+            stage = replace(stage, train_extrinsics=False, losses=stage.losses - {'spatial', 'pose_consistency'})
         over = train.stages.get(stage.name)
         settings = stage.settings
         if over is not None:

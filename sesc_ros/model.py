@@ -36,6 +36,11 @@ class SescModel(nn.Module):
         self.cfg = cfg
         self.depth_net = DepthNet(cfg.model)
         self.pose_net = PoseNet(cfg.model)
+        # Per-camera translation bias in the pose output (metres before velocity scaling). A symmetric
+        # rig (front/back, left/right) otherwise sits at a saddle where the shared net predicts one
+        # constant direction for every camera; the bias lets each camera learn its mean direction of
+        # travel first and the shared net the per-frame residual.
+        self.pose_bias = nn.Parameter(torch.zeros(len(rig.names), 3))
         self.rig = rig
         names = rig.names
         self.ref_index = names.index(rig.reference)
@@ -43,12 +48,22 @@ class SescModel(nn.Module):
         self.neighbors = [[names.index(n) for n in by_name[name].neighbors] if name in by_name else []
                           for name in names]
 
+    def init_pose_bias(self, scale: float = 0.05) -> None:
+        """Start each camera's pose bias at its expected direction of travel for forward driving:
+        the reference camera's optical axis (assumed to point forward) seen through the current
+        extrinsics, ``t(P[+1]) ~ -R_E z_ref``. From a prior this is the nominal direction; without
+        one, zero / (pi, 0, pi) give straight ahead / straight back."""
+        with torch.no_grad():
+            R = self.rig.rotations()  # (N, 3, 3) R_{cam <- ref}
+            self.pose_bias.copy_((-scale * R[:, :, 2]).to(self.pose_bias))
+
     def predict_poses(self, batch: Batch) -> Tensor:
         B, N = batch.size
         imgs = batch.images.flatten(0, 1)  # (B*N, 3, 3, H, W)
         earlier = torch.cat([imgs[:, 0], imgs[:, 1]])
         later = torch.cat([imgs[:, 1], imgs[:, 2]])
         aa, t = self.pose_net(earlier, later)
+        t = t + self.pose_bias.repeat(B, 1).repeat(2, 1)  # rows ordered (context, sample, camera)
         dist = torch.cat([batch.dist[..., 0].reshape(-1), batch.dist[..., 1].reshape(-1)])
         T = pose_vector_to_transform(aa, scale_translation(t, dist))
         T_prev = invert_transform(T[:B * N])   # net(I_-1, I_0) = T_{0 <- -1}; we need T_{-1 <- 0}

@@ -26,7 +26,8 @@ from .sample import Sample, collate
 from .transforms import rotation_angle_deg
 
 TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
-MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
+MAX_MOTION_SAMPLES = 4096
+POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets  # stage 2 optimises over at most this many samples' ego-motion
 
 
 @dataclass
@@ -69,6 +70,7 @@ class Trainer:
         torch.manual_seed(cfg.train.seed)
         self.rig = LearnableRig(names, cfg.reference_name, backward, prior)
         self.model = SescModel(cfg, self.rig).to(self.device)
+        self.model.init_pose_bias()
         self.stages: list[Stage] = build_curriculum(cfg.train)
         self.source = source
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
@@ -100,6 +102,7 @@ class Trainer:
             module.train(train)  # frozen: BatchNorm in eval mode, no optimiser
             for p in module.parameters():
                 p.requires_grad_(train)
+        m.pose_bias.requires_grad_(stage.train_pose)
         rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
         for p in m.rig.parameters():
             p.requires_grad_(stage.train_extrinsics and any(p is q for q in rig_params))
@@ -109,6 +112,7 @@ class Trainer:
             groups.append({'params': list(m.depth_net.parameters()), 'lr': s.lr_nets})
         if stage.train_pose:
             groups.append({'params': list(m.pose_net.parameters()), 'lr': s.lr_nets})
+            groups.append({'params': [m.pose_bias], 'lr': s.lr_nets * POSE_BIAS_LR_FACTOR})
         if stage.train_extrinsics:
             groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
         self.optimizer = (torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups))
@@ -354,7 +358,8 @@ class Trainer:
     def save_networks(self, path: str | Path) -> None:
         """Depth + pose weights only (e.g. a stage-1 checkpoint to ship for fast calibrations)."""
         state = {'format': 'sesc_networks/1', 'depth_net': self.model.depth_net.state_dict(),
-                 'pose_net': self.model.pose_net.state_dict()}
+                 'pose_net': self.model.pose_net.state_dict(), 'pose_bias': self.model.pose_bias.detach().clone(),
+                 'cameras': list(self.rig.names)}
         path = Path(path)
         tmp = path.with_suffix(path.suffix + '.tmp')
         torch.save(state, tmp)
@@ -366,6 +371,11 @@ class Trainer:
             raise ValueError(f'{path}: not a sesc networks checkpoint')
         self.model.depth_net.load_state_dict(state['depth_net'])
         self.model.pose_net.load_state_dict(state['pose_net'])
+        # per-camera pose biases carry over by camera name (a new camera starts from zero)
+        with torch.no_grad():
+            for i, name in enumerate(state.get('cameras', [])):
+                if name in self.rig.names:
+                    self.model.pose_bias[self.rig.names.index(name)] = state['pose_bias'][i]
 
 
 class TrainerThread:
