@@ -26,8 +26,8 @@ from .sample import Sample, collate
 from .transforms import rotation_angle_deg
 
 TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
-MAX_MOTION_SAMPLES = 4096
-POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets  # stage 2 optimises over at most this many samples' ego-motion
+MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
+POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
 
 
 @dataclass
