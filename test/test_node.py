@@ -64,13 +64,19 @@ def test_node_end_to_end(stop_bag, tmp_path):
     node = make_node_class()(context=ctx, parameter_overrides=_params(tmp_path / 'live'))
     spin_thread, executor = spin_in_thread(node, ctx)
     player = rclpy.create_node('sesc_test_player', context=ctx)
-    diag_log: list[tuple[float, int, str]] = []  # (bag time, trainer level, message)
+    diag_log: list[tuple[float, int, str]] = []  # (bag time, trainer level, message) while playing
+    stale_log: list[int] = []  # trainer levels after the bag ended
     bag_time = [0.0]
+    playing = [True]
 
     def on_diag(msg: DiagnosticArray) -> None:
         for s in msg.status:
             if s.name.endswith('trainer'):
-                diag_log.append((bag_time[0], s.level[0] if isinstance(s.level, bytes) else s.level, s.message))
+                level = s.level[0] if isinstance(s.level, bytes) else s.level
+                if playing[0]:
+                    diag_log.append((bag_time[0], level, s.message))
+                else:
+                    stale_log.append(level)
 
     watcher = rclpy.create_node('sesc_test_watcher', context=ctx)
     watcher.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
@@ -92,19 +98,26 @@ def test_node_end_to_end(stop_bag, tmp_path):
                 if delay > 0:
                     time.sleep(delay)
                 pubs[conn.topic].publish(deserialize_message(bytes(raw), TYPES[conn.msgtype]))
+        time.sleep(0.3)
+        playing[0] = False
         assert _wait(lambda: node.trainer.finished, 240), 'curriculum did not finish'
         time.sleep(0.5)
 
         # the stop was reported as WARN while the vehicle stood, driving again as OK
         traj = np.loadtxt(stop_bag / 'trajectory.csv', delimiter=',')
         t_rel, speed = (traj[:, 0] - traj[0, 0]) * 1e-9 + 0.2, traj[:, 4]  # bag time of each frame
+        def v(t: float) -> float:
+            return float(np.interp(t, t_rel, speed))
+
         stopped = t_rel[speed < 0.5]
         moving_after = t_rel[(speed > 4.0) & (t_rel > stopped.max())]
-        during = [lvl for t, lvl, _ in diag_log if stopped.min() + 0.1 < t < stopped.max()]
+        # the stop well established (0.5 s of bag time, for message latency) / driving well again
+        during = [lvl for t, lvl, _ in diag_log if v(t) < 0.5 and v(t - 0.5) < 0.5]
         after = [lvl for t, lvl, _ in diag_log if t > moving_after.min() + 0.5]
         assert during and all(lvl == DiagnosticStatus.WARN[0] for lvl in during), diag_log
         assert after and after[-1] == DiagnosticStatus.OK[0], diag_log[-5:]
         assert node.pipeline.stats.dropped['stopped'] > 0
+        assert _wait(lambda: DiagnosticStatus.STALE[0] in stale_log, 10)  # inputs stopped -> STALE
 
         # a late subscriber still gets the latched extrinsics, frame ids and direction right
         got: list[TransformStamped] = []
