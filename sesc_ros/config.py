@@ -74,6 +74,7 @@ class TrainConfig:
     device: str = 'auto'                   # auto | cpu | cuda[:n]
     grad_clip: float = 10.0
     spatial_weight: float = 0.1
+    spatial_levels: int = 1                # >1: spatial loss also at 1/2, 1/4 ... resolution (coarse-to-fine)
     smooth_weight: float = 1e-3
     pose_rot_weight: float = 1.0
     pose_trans_weight: float = 1.0

@@ -24,6 +24,21 @@ def scale_translation(t: Tensor, dist: Tensor, eps: float = 1e-6) -> Tensor:
     return t * (dist / (t.norm(dim=-1) + eps))[..., None]
 
 
+def _down(x: Tensor, f: int) -> Tensor:
+    return x if f == 1 else F.avg_pool2d(x, f)
+
+
+def _scale_K(K: Tensor, f: int) -> Tensor:
+    """Intrinsics of an image average-pooled by ``f`` (pixel centres at integer coordinates)."""
+    if f == 1:
+        return K
+    K = K.clone()
+    K[..., :2, :] /= f
+    K[..., :2, 2] += (1.0 / f - 1.0) / 2.0
+    K[..., 2, 2] = 1.0
+    return K
+
+
 @dataclass
 class Forward:
     depth: list[Tensor] | None   # per scale (B*N, 1, h, w)
@@ -109,7 +124,7 @@ class SescModel(nn.Module):
                     temporal = temporal + temporal_loss(
                         target, [imgs[:, c, 0], imgs[:, c, 2]], depth[:, c], K[:, c],
                         [out.poses[:, c, 0].float(), out.poses[:, c, 1].float()])
-                if 'spatial' in terms and self.neighbors[c]:
+                if 'spatial' in terms and self.neighbors[c] and s == 0:
                     sources, Ks, Ts = [], [], []
                     E_t_inv = invert_transform(E[c])
                     for n in self.neighbors[c]:
@@ -118,8 +133,11 @@ class SescModel(nn.Module):
                             sources.append(imgs[:, n, 1 + k])
                             Ks.append(K[:, n])
                             Ts.append(P @ E_st)
-                    spatial = spatial + spatial_loss(target, sources, depth[:, c], K[:, c], Ks, Ts,
-                                                     (tc.crop_top, tc.crop_bottom))
+                    for level in range(tc.spatial_levels):  # coarse levels widen the basin of the extrinsics
+                        f = 2**level
+                        spatial = spatial + spatial_loss(
+                            _down(target, f), [_down(x, f) for x in sources], _down(depth[:, c], f),
+                            _scale_K(K[:, c], f), [_scale_K(k, f) for k in Ks], Ts, (tc.crop_top, tc.crop_bottom))
             if 'smooth' in terms:
                 img_s = F.interpolate(imgs[:, :, 1].flatten(0, 1), d.shape[-2:], mode='area') if s else \
                     imgs[:, :, 1].flatten(0, 1)
@@ -128,7 +146,7 @@ class SescModel(nn.Module):
         if 'temporal' in terms:
             result['temporal'] = temporal / n_scales
         if 'spatial' in terms:
-            result['spatial'] = tc.spatial_weight * spatial / n_scales
+            result['spatial'] = tc.spatial_weight * spatial / tc.spatial_levels
         if 'smooth' in terms:
             result['smooth'] = tc.smooth_weight * smooth / n_scales
         return result

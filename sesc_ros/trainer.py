@@ -147,13 +147,8 @@ class Trainer:
         return pose_consistency_loss(make_transform(R, t), P, ref, tc.pose_rot_weight, tc.pose_trans_weight)
 
     def _advance(self) -> None:
-        stage = self.stage
-        if stage.full_batch_motion and self._motion is not None:
-            # translations consistent with the estimated rotations (observable components only)
-            with torch.no_grad():
-                rig = self.model.rig
-                rig.set_translations(eliminate_translation(rig.rotations(), self._motion, self.model.ref_index,
-                                                           rig.translations()))
+        # Stage 2 keeps the rig's translations: the least-squares translations it optimises against
+        # amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the rotations.
         self._motion = None
         self.stage_index += 1
         self.stage_step = 0

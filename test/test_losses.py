@@ -45,3 +45,13 @@ def test_velocity_scaling_sets_length_and_keeps_direction_gradient():
     out[0, 0].backward()
     # |t| is not detached: moving t along itself does not change the output
     assert abs(float(t.grad @ t.detach()[0])) < 1e-6
+
+
+def test_pooled_intrinsics_follow_the_pixel_centre_convention():
+    from sesc_ros.model import _scale_K
+
+    K = torch.tensor([[[100.0, 0.0, 79.5], [0.0, 100.0, 47.5], [0.0, 0.0, 1.0]]])
+    p = torch.tensor([0.3, -0.2, 4.0])
+    u = (K[0] @ p / p[2])[:2]
+    u4 = (_scale_K(K, 4)[0] @ p / p[2])[:2]
+    assert torch.allclose(u4, (u - 1.5) / 4)  # pooled pixel j covers original pixels 4j .. 4j + 3
