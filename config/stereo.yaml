@@ -14,3 +14,4 @@ calibrator:
       width: 192
     train:
       threads: 1
+      init_checkpoint: checkpoints/stage1_ddad6_96x160.pt   # depth/pose nets transfer; fine-tune stage 1
