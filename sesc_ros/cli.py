@@ -16,7 +16,7 @@ DEMO_CONFIG = 'config/ddad6.yaml'
 # Stage lengths sized so that the demo finishes in about 10 minutes on 2 CPU cores; stage 1 starts
 # from the shipped networks checkpoint (see docs/checkpoints.md for the command that trains it).
 DEMO_OVERRIDES = ['train.stages.monodepth.steps=150', 'train.stages.rotation.steps=600',
-                  'train.stages.extrinsics.steps=250', 'train.stages.end_to_end.steps=100']
+                  'train.stages.extrinsics.steps=450', 'train.stages.end_to_end.steps=150']
 
 
 def _demo(args: argparse.Namespace) -> int:
