@@ -142,3 +142,19 @@ def test_pipeline_waits_for_velocity_and_counts_unmatched():
     assert pipe.stats.dropped['unmatched'] == 2  # a@1 and the stray b image
     assert len(got) + pipe.stats.dropped['gap'] == pipe.stats.rig_frames - 2
     assert got and got[-1].dist[0, 1] == pytest.approx(0.5, rel=1e-6)
+
+
+def test_ros1_bag_gives_the_same_samples_as_its_rosbag2_source(tmp_path):
+    from rosbags.convert import convert
+    from rosbags.typesys import Stores, get_typestore
+
+    src = simulate(SimConfig(rig='stereo', seconds=0.6, workers=1, compressed=False), tmp_path / 'r2', progress=False)
+    dst = tmp_path / 'drive.bag'
+    convert([src], dst, dst_storage='sqlite3', dst_version=None, compress=None, compress_mode='file',
+            default_typestore=get_typestore(Stores.ROS2_JAZZY), typestore=get_typestore(Stores.ROS1_NOETIC),
+            exclude_topics=[], include_topics=[], exclude_msgtypes=[], include_msgtypes=[])
+    cfg = load_config(None, ['model.height=64', 'model.width=192'])
+    s2, _ = _samples(src, cfg)
+    s1, _ = _samples(dst, cfg)
+    assert len(s1) == len(s2) > 0
+    assert all(np.array_equal(a.images, b.images) and a.stamp_ns == b.stamp_ns for a, b in zip(s1, s2, strict=True))

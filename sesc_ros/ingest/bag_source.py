@@ -214,6 +214,14 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
         by_topic[c.info_topic] = ('info', c.name)
     by_topic[cfg.odometry_topic] = ('velocity', '')
     preparers: dict[str, ImagePreparer] = {}
+    for c in cams.cameras:  # a bag is random access: intrinsics are known before the first image
+        info = _first_message(reader, c.info_topic)
+        if info is not None:
+            try:
+                preparers[c.name] = ImagePreparer(decode_camera_info(info), cfg.model.width, cfg.model.height)
+            except DecodeError as exc:
+                raise BagError(f'cameras.{c.name}.info_topic: {exc}') from None
+            pipeline.set_intrinsics(c.name, preparers[c.name].K)
     conns = [c for c in reader.connections if c.topic in by_topic]
     if not conns:
         raise BagError('bag: none of the configured topics are in the bag; it holds:\n' + describe_topics(reader))

@@ -72,10 +72,11 @@ class Intrinsics:
 
 
 def decode_camera_info(msg) -> Intrinsics:
-    K = np.asarray(msg.k, float).reshape(3, 3)
+    """ROS 2 names the fields k / d, ROS 1 K / D."""
+    K = np.asarray(msg.k if hasattr(msg, 'k') else msg.K, float).reshape(3, 3)
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise DecodeError(f'camera_info K is not a valid camera matrix: {K.reshape(-1).tolist()}')
-    D = np.asarray(msg.d, float).reshape(-1)
+    D = np.asarray(msg.d if hasattr(msg, 'd') else msg.D, float).reshape(-1)
     if msg.distortion_model not in ('', 'plumb_bob', 'rational_polynomial') and np.any(D):
         raise DecodeError(f'distortion model {msg.distortion_model!r} not supported')
     return Intrinsics(K, D, int(msg.width), int(msg.height), msg.distortion_model)
