@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from .calibrate import ingest_bag
-from .config import Config, StageConfig
+from .config import Config
 from .evaluation import depth_metrics, extrinsic_errors, mean_errors
 from .groundtruth import read_ground_truth
 from .ingest.bag_source import open_bag
@@ -137,9 +137,3 @@ def depth_eval(trainer, ing, bag: Path) -> dict:
                     g = cv2.resize(g, pred[i].shape[::-1], interpolation=cv2.INTER_NEAREST)
                 metrics.append(depth_metrics(pred[i], g, max_depth=200.0))
     return {k: float(np.mean([m[k] for m in metrics])) for k in metrics[0]} if metrics else {}
-
-
-def stage_override(cfg: Config, name: str, **changes) -> Config:
-    stages = dict(cfg.train.stages)
-    stages[name] = replace(stages.get(name, StageConfig(name)), **changes)
-    return replace(cfg, train=replace(cfg.train, stages=stages))

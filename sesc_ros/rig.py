@@ -1,5 +1,5 @@
-"""The learnable rig: per-camera extrinsics ``E_i = T_{cam_i <- ref}`` (float64 Euler + translation)
-and optional learned intrinsics. The reference camera has no parameters (identity)."""
+"""The learnable rig: per-camera extrinsics ``E_i = T_{cam_i <- ref}`` (float64 Euler + translation).
+The reference camera has no parameters (identity). Learned intrinsics (SESC(I)) are not implemented."""
 
 from __future__ import annotations
 
@@ -16,8 +16,7 @@ BACKWARD_EULER = (math.pi, 0.0, math.pi)  # a 180 deg turn about the camera's y 
 
 class LearnableRig(nn.Module):
     def __init__(self, names: list[str], reference: str, backward: dict[str, bool] | None = None,
-                 prior: dict[str, np.ndarray] | None = None, learn_intrinsics: bool = False,
-                 intrinsics: dict[str, np.ndarray] | None = None) -> None:
+                 prior: dict[str, np.ndarray] | None = None) -> None:
         super().__init__()
         if reference not in names:
             raise ValueError(f'reference: {reference!r} not among cameras {names}')
@@ -34,14 +33,6 @@ class LearnableRig(nn.Module):
                 euler[i] = torch.tensor(BACKWARD_EULER, dtype=torch.float64)
         self.euler = nn.Parameter(euler)
         self.translation = nn.Parameter(trans)
-        self.learn_intrinsics = learn_intrinsics
-        if learn_intrinsics:  # SESC(I): (fx, fy, cx, cy) per camera, relative to the image size
-            init = torch.tensor([[1.0, 1.0, 0.5, 0.5]] * len(names), dtype=torch.float64)
-            if intrinsics:
-                for i, n in enumerate(names):
-                    if n in intrinsics:
-                        init[i] = torch.as_tensor(intrinsics[n], dtype=torch.float64)
-            self.intrinsics = nn.Parameter(init)
 
     def extrinsics(self) -> dict[str, Tensor]:
         """Name -> (4, 4) float64 ``T_{cam <- ref}`` (differentiable)."""
@@ -69,18 +60,6 @@ class LearnableRig(nn.Module):
         """(N, 3) in the order of ``names`` (zero for the reference)."""
         return self._with_reference(self.translation, torch.zeros(3, dtype=torch.float64, device=self.euler.device))
 
-    def set_translations(self, t: Tensor) -> None:
-        with torch.no_grad():
-            keep = [i for i, n in enumerate(self.names) if n != self.reference]
-            self.translation.copy_(t[keep])
-
     def as_numpy(self) -> dict[str, np.ndarray]:
         with torch.no_grad():
             return {n: E.detach().cpu().numpy().copy() for n, E in self.extrinsics().items()}
-
-    def reset_to(self, values: dict[str, np.ndarray]) -> None:
-        with torch.no_grad():
-            for i, n in enumerate(self.others):
-                E = torch.from_numpy(np.asarray(values[n], float)).to(self.euler)
-                self.euler[i] = matrix_to_euler(E[:3, :3])
-                self.translation[i] = E[:3, 3]

@@ -264,10 +264,3 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
     if progress:
         progress(total, total)
     return pipeline.stats
-
-
-def iter_samples(path: str | Path, cfg: Config) -> Iterator[Sample]:  # pragma: no cover - convenience
-    samples: list[Sample] = []
-    with open_bag(path) as reader:
-        replay(reader, cfg, resolve_cameras(reader, cfg), samples.append)
-    yield from samples

@@ -33,10 +33,6 @@ def pose_consistency_loss(E: Tensor, P: Tensor, ref_index: int, rot_weight: floa
     return loss, {'pc_rot': rot_term.detach(), 'pc_trans': trans_term.detach()}
 
 
-def zero() -> Tensor:
-    return torch.zeros((), dtype=torch.float64)
-
-
 # Ridge weight (sigma_motion / sigma_prior)^2: ~2 cm per-frame translation noise of the ego-motion
 # against a 0.5 m prior on how far a camera's translation may move from its initial value.
 TRANSLATION_PRIOR_WEIGHT = (0.02 / 0.5) ** 2
