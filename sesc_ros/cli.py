@@ -100,6 +100,13 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == 'ingest':
         bench.bench_ingest(args.bag, cfg)
         return 0
+    if args.what == 'node':
+        from .bench_node import bench_node
+
+        result = bench_node(args.bag, args.config, args.set, rate=args.rate)
+        if args.json:
+            Path(args.json).write_text(json.dumps(result, indent=2))
+        return 0 if not result['trainer_error'] else 1
     results = bench.bench_accuracy(args.bag, cfg, use_prior=not args.no_prior, ablations=not args.no_ablations,
                                    depth=args.depth)
     if args.json:
@@ -176,7 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
     conv.set_defaults(handler=_convert)
 
     b = sub.add_parser('bench', help='measurements: render / ingest speed, accuracy per stage with ablations')
-    b.add_argument('what', choices=['render', 'ingest', 'accuracy'])
+    b.add_argument('what', choices=['render', 'ingest', 'accuracy', 'node'])
+    b.add_argument('--rate', type=float, default=1.0, help='node: playback rate (1 = as recorded)')
     b.add_argument('bag', nargs='?', default=None)
     b.add_argument('--no-prior', action='store_true')
     b.add_argument('--no-ablations', action='store_true')

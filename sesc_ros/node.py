@@ -7,6 +7,7 @@ curriculum; a timer publishes the latest snapshot on /sesc/extrinsics and /diagn
 from __future__ import annotations
 
 import argparse
+import collections
 import sys
 import threading
 import time
@@ -74,6 +75,7 @@ def make_node_class():
             self.preparers: dict[str, ImagePreparer] = {}
             self.last_image: dict[str, float] = {}
             self.last_velocity: tuple[float, float] | None = None  # (speed, wall time)
+            self.callback_seconds: collections.deque[float] = collections.deque(maxlen=100_000)  # image callbacks
             self._start_trainer()
             if self.cfg.node.load_on_start:
                 self.trainer.load_checkpoint(self.cfg.node.load_on_start)
@@ -137,7 +139,8 @@ def make_node_class():
             self.pipeline.set_intrinsics(name, self.preparers[name].K)
 
         def _on_image(self, name: str, msg, compressed: bool) -> None:
-            self.last_image[name] = time.monotonic()
+            t0 = time.monotonic()
+            self.last_image[name] = t0
             prep = self.preparers.get(name)
             if prep is None:
                 self.pipeline.drop('no_camera_info')
@@ -148,6 +151,7 @@ def make_node_class():
             except DecodeError as exc:
                 self.pipeline.drop('size_mismatch' if 'camera_info says' in str(exc) else 'decode')
                 self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
+            self.callback_seconds.append(time.monotonic() - t0)
 
         def _on_velocity(self, msg) -> None:
             try:
