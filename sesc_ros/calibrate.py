@@ -141,7 +141,7 @@ def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: s
     data_used = {'bag': str(bag), 'samples': len(ing.samples), 'samples_seen': snap.samples_seen,
                  'ingest': ing.stats.as_dict(), 'ingest_seconds': round(ing.seconds, 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step}
-    write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt, trainer.log,
+    write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt, trainer.log_rows(),
                   [s.name for s in trainer.stages])
     if interrupted:
         print(f'\ninterrupted at step {snap.global_step}; partial results in {out_dir}. '

@@ -255,7 +255,7 @@ def make_node_class():
                 data = {'source': 'live', 'ingest': self.pipeline.stats.as_dict(), 'samples_buffered': len(self.buffer),
                         'samples_seen': snap.samples_seen, 'steps': snap.global_step}
                 write_results(self.cfg.node.save_dir, snap, self.cfg.cameras, self.reference, None, data,
-                              log=list(self.trainer.log), stage_names=[s.name for s in self.trainer.stages])
+                              log=self.trainer.log_rows(), stage_names=[s.name for s in self.trainer.stages])
                 self.trainer.save_checkpoint()
                 response.success, response.message = True, f'results written to {self.cfg.node.save_dir}'
             except Exception as exc:

@@ -27,6 +27,7 @@ from .transforms import rotation_angle_deg
 
 TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
 MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
+MAX_LOG_ROWS = 20_000
 POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
 
 
@@ -81,7 +82,8 @@ class Trainer:
         self.history: collections.deque = collections.deque(maxlen=cfg.train.window + 1)
         self.loss_history: collections.deque = collections.deque(maxlen=cfg.train.window)
         self.motion_history: collections.deque = collections.deque(maxlen=cfg.train.window)
-        self.log: list[dict] = []  # one row per step: stage, step, losses, extrinsics (for plots)
+        # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
+        self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
         self._lock = threading.Lock()
         self._snapshot = self._make_snapshot({}, 0.0)
         if cfg.train.init_checkpoint:
@@ -204,8 +206,10 @@ class Trainer:
         self.history.append(E)
         self.loss_history.append(losses['total'])
         self.motion_history.extend((s.speed, s.yaw_rate) for s in samples)
-        self.log.append({'stage': stage.name, 'global_step': self.global_step, 'losses': losses,
-                         'extrinsics': {n: e.tolist() for n, e in E.items()}})
+        row = {'stage': stage.name, 'global_step': self.global_step, 'losses': losses,
+               'extrinsics': {n: e.tolist() for n, e in E.items()}}
+        with self._lock:
+            self.log.append(row)
         dt = time.perf_counter() - t0
         done = self.stage_step >= stage.settings.steps or self._stage_converged(stage)
         with self._lock:
@@ -293,6 +297,11 @@ class Trainer:
         return Snapshot(self.stage.name if not self.finished else 'done', self.stage_index, self.stage_step,
                         self.global_step, self.finished, self.rig.as_numpy(), dict(losses), self.quality(),
                         dt, self.samples_seen)
+
+    def log_rows(self) -> list[dict]:
+        """A copy of the per-step log, safe while the trainer thread runs."""
+        with self._lock:
+            return list(self.log)
 
     def snapshot(self) -> Snapshot:
         with self._lock:
