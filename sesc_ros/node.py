@@ -215,6 +215,7 @@ def make_node_class():
             values.update({f'dropped.{k}': v for k, v in stats['dropped'].items() if v})
             inputs_stale = (not self.last_image or now - max(self.last_image.values()) > stale_s)
             speed = self.last_velocity[0] if self.last_velocity else 0.0
+            values['speed_mps'] = f'{speed:.2f}'
             if self.thread.error:
                 level, msg = DiagnosticStatus.ERROR, f'trainer failed: {self.thread.error}'
             elif inputs_stale:
