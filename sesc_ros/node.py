@@ -81,7 +81,7 @@ def make_node_class():
                 self.trainer.load_checkpoint(self.cfg.node.load_on_start)
                 self.get_logger().info(f'resumed from {self.cfg.node.load_on_start} at step {self.trainer.global_step}')
             qos_in = qos_profile_sensor_data if self.cfg.node.input_qos == 'sensor_data' else QoSProfile(
-                depth=10, reliability=ReliabilityPolicy.RELIABLE)
+                depth=50, reliability=ReliabilityPolicy.RELIABLE)  # deep enough for a bag replayed reliably
             for cam in self.cfg.cameras:
                 compressed = cam.image_topic.endswith('/compressed')
                 self.create_subscription(CompressedImage if compressed else Image, cam.image_topic,

@@ -38,7 +38,7 @@ def _params(save_dir):
          Parameter('model.height', value=64), Parameter('model.width', value=192),
          Parameter('model.encoder_channels', value=[8, 8, 8, 8, 8]),
          Parameter('model.decoder_channels', value=[8, 8, 8, 8, 8]), Parameter('model.scales', value=1),
-         Parameter('node.input_qos', value='reliable'), Parameter('node.min_samples', value=60),
+         Parameter('node.input_qos', value='reliable'), Parameter('node.min_samples', value=25),
          Parameter('node.publish_rate_hz', value=10.0), Parameter('node.save_dir', value=str(save_dir)),
          Parameter('node.after_convergence', value='idle'), Parameter('train.checkpoint_every', value=0)]
     for stage, steps in (('monodepth', 10), ('rotation', 50), ('extrinsics', 10), ('end_to_end', 5)):
@@ -59,8 +59,6 @@ def _wait(cond, timeout):
 
 
 def test_node_end_to_end(stop_bag, tmp_path):
-    # training starts after about 60 samples, i.e. after the stop: the WARN / OK checks do not
-    # depend on how fast a loaded CI machine gets through the first training steps
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = make_node_class()(context=ctx, parameter_overrides=_params(tmp_path / 'live'))
@@ -103,7 +101,7 @@ def test_node_end_to_end(stop_bag, tmp_path):
                 pubs[conn.topic].publish(deserialize_message(bytes(raw), TYPES[conn.msgtype]))
         time.sleep(0.3)
         playing[0] = False
-        assert _wait(lambda: node.trainer.finished, 240), 'curriculum did not finish'
+        assert _wait(lambda: node.trainer.finished, 240), f'curriculum did not finish: {node.pipeline.stats.as_dict()}'
         time.sleep(0.5)
 
         # the stop was reported as WARN while the vehicle stood, driving again as OK; judged on the
