@@ -91,10 +91,19 @@ def test_node_end_to_end(stop_bag, tmp_path):
             conns = [c for c in reader.connections if c.msgtype in TYPES]
             pubs = {c.topic: player.create_publisher(TYPES[c.msgtype], c.topic, reliable) for c in conns}
             assert _wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 20)
-            start_wall, first = time.monotonic(), None
+            traj = np.loadtxt(stop_bag / 'trajectory.csv', delimiter=',')
+            frame_t, frame_v = (traj[:, 0] - traj[0, 0]) * 1e-9 + 0.2, traj[:, 4]
+            pause_at = frame_t[np.argmin(np.where(frame_t > 2.0, frame_v, np.inf))]  # middle of the stop
+            start_wall, first, paused = time.monotonic(), None, False
             for conn, t, raw in reader.messages(connections=conns):
                 first = first or t
                 bag_time[0] = (t - first) * 1e-9
+                if not paused and bag_time[0] > pause_at:
+                    # hold the standstill 1 s longer (below the 2 s STALE limit) so that several
+                    # diagnostics are published while the node sees the vehicle stopped
+                    time.sleep(1.0)
+                    start_wall += 1.0
+                    paused = True
                 delay = bag_time[0] - (time.monotonic() - start_wall)  # at the recorded rate
                 if delay > 0:
                     time.sleep(delay)
@@ -108,9 +117,7 @@ def test_node_end_to_end(stop_bag, tmp_path):
         # speed the node itself had seen when it published (DDS latency varies with machine load)
         stale = DiagnosticStatus.STALE[0]
         during = [lvl for _, lvl, _, v in diag_log if v < 0.5 and lvl != stale]
-        traj = np.loadtxt(stop_bag / 'trajectory.csv', delimiter=',')
-        t_rel, speed = (traj[:, 0] - traj[0, 0]) * 1e-9 + 0.2, traj[:, 4]  # bag time of each frame
-        stop_end = t_rel[speed < 0.5].max()
+        stop_end = frame_t[frame_v < 0.5].max()
         after = [lvl for t, lvl, _, v in diag_log if t > stop_end and v > 4.0]
         assert during and all(lvl == DiagnosticStatus.WARN[0] for lvl in during), diag_log
         assert after and after[-1] == DiagnosticStatus.OK[0], diag_log[-5:]
