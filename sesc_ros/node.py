@@ -35,6 +35,7 @@ def make_node_class():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import TransformStamped
     from nav_msgs.msg import Odometry
+    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
@@ -44,8 +45,7 @@ def make_node_class():
         DecodeError,
         ImagePreparer,
         decode_camera_info,
-        decode_compressed,
-        decode_image,
+                decode_image_message,
         decode_velocity,
         stamp_ns,
     )
@@ -91,7 +91,9 @@ def make_node_class():
             if self.cfg.odometry_type.endswith('TwistStamped'):
                 from geometry_msgs.msg import TwistStamped
                 odom_type = TwistStamped
-            self.create_subscription(odom_type, self.cfg.odometry_topic, self._on_velocity, qos_in)
+            # velocity in its own callback group: it never waits behind a queue of image callbacks
+            self.create_subscription(odom_type, self.cfg.odometry_topic, self._on_velocity, qos_in,
+                                     callback_group=MutuallyExclusiveCallbackGroup())
             # depth = number of cameras and every publish carries all of them: a late subscriber gets
             # exactly the latest transform of each camera
             latched = QoSProfile(depth=len(self.names), reliability=ReliabilityPolicy.RELIABLE,
@@ -146,18 +148,17 @@ def make_node_class():
                 self.pipeline.drop('no_camera_info')
                 return
             try:
-                rgb = decode_compressed(msg) if compressed else decode_image(msg)
-                self.pipeline.add_image(name, stamp_ns(msg), prep(rgb))
+                self.pipeline.add_image(name, stamp_ns(msg), prep(decode_image_message(msg, compressed)))
             except DecodeError as exc:
-                self.pipeline.drop('size_mismatch' if 'camera_info says' in str(exc) else 'decode')
+                self.pipeline.drop(exc.reason)
                 self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
             self.callback_seconds.append(time.monotonic() - t0)
 
         def _on_velocity(self, msg) -> None:
             try:
                 v, w = decode_velocity(msg, self.cfg.odometry_type)
-            except DecodeError:
-                self.pipeline.drop('bad_velocity')
+            except DecodeError as exc:
+                self.pipeline.drop(exc.reason)
                 return
             self.last_velocity = (v, time.monotonic())
             self.pipeline.add_velocity(stamp_ns(msg), v, w)

@@ -20,8 +20,7 @@ from .decode import (
     DecodeError,
     ImagePreparer,
     decode_camera_info,
-    decode_compressed,
-    decode_image,
+        decode_image_message,
     decode_velocity,
     stamp_ns,
 )
@@ -250,12 +249,10 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
                     if name not in preparers:
                         pipeline.drop('no_camera_info')
                         continue
-                    rgb = decode_compressed(msg) if conn.msgtype.endswith('CompressedImage') else decode_image(msg)
+                    rgb = decode_image_message(msg, conn.msgtype.endswith('CompressedImage'))
                     pipeline.add_image(name, stamp_ns(msg), preparers[name](rgb))
             except DecodeError as exc:
-                reason = 'size_mismatch' if 'camera_info says' in str(exc) else (
-                    'bad_velocity' if kind == 'velocity' else 'decode')
-                pipeline.drop(reason)
+                pipeline.drop(exc.reason)
     except BagError:
         raise
     except Exception as exc:  # truncated / corrupt storage surfaces here

@@ -9,7 +9,12 @@ import numpy as np
 
 
 class DecodeError(ValueError):
-    """A message that cannot be turned into an image / intrinsics / speed."""
+    """A message that cannot be turned into an image / intrinsics / speed; ``reason`` is the
+    drop-count key (see ingest.pipeline.DROP_REASONS)."""
+
+    def __init__(self, message: str, reason: str = 'decode') -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 def stamp_ns(msg) -> int:
@@ -58,6 +63,11 @@ def decode_compressed(msg) -> np.ndarray:
     return np.ascontiguousarray(img[..., ::-1])
 
 
+def decode_image_message(msg, compressed: bool) -> np.ndarray:
+    """Image or CompressedImage -> (H, W, 3) uint8 RGB."""
+    return decode_compressed(msg) if compressed else decode_image(msg)
+
+
 @dataclass(frozen=True)
 class Intrinsics:
     K: np.ndarray
@@ -98,7 +108,8 @@ class ImagePreparer:
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         h, w = rgb.shape[:2]
         if (w, h) != (self.intr.width, self.intr.height):
-            raise DecodeError(f'image is {w}x{h} but its camera_info says {self.intr.width}x{self.intr.height}')
+            raise DecodeError(f'image is {w}x{h} but its camera_info says {self.intr.width}x{self.intr.height}',
+                              reason='size_mismatch')
         if self._maps is not None:
             rgb = cv2.remap(rgb, *self._maps, cv2.INTER_LINEAR)
         if (w, h) != (self.width, self.height):
@@ -113,5 +124,5 @@ def decode_velocity(msg, msgtype: str) -> tuple[float, float]:
     v = float(np.linalg.norm(lin)) * (-1.0 if lin[0] < 0 else 1.0)
     w = float(twist.angular.z)
     if not (np.isfinite(v) and np.isfinite(w)):
-        raise DecodeError(f'non-finite velocity ({v}, {w})')
+        raise DecodeError(f'non-finite velocity ({v}, {w})', reason='bad_velocity')
     return v, w
