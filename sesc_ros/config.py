@@ -100,6 +100,8 @@ class NodeConfig:
     after_convergence: str = 'refine'      # refine (keep training at the last stage) | idle
     load_on_start: str = ''                # a checkpoint.pt to resume from
     save_dir: str = 'results/live'         # ~/save writes the results folder here
+    gil_switch_ms: float = 0.5             # Python's thread switch interval: callbacks get the GIL promptly
+                                           # while the trainer thread runs (Python's default 5 ms starves them)
 
 
 @dataclass
@@ -143,6 +145,8 @@ class Config:
             raise ConfigError(f'node.after_convergence: refine or idle, got {self.node.after_convergence!r}')
         if self.node.publish_rate_hz <= 0:
             raise ConfigError('node.publish_rate_hz: must be positive')
+        if not 0 < self.node.gil_switch_ms <= 100:
+            raise ConfigError(f'node.gil_switch_ms: in (0, 100], got {self.node.gil_switch_ms}')
 
 
 def resolve_data_path(path: str) -> Path:

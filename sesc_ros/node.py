@@ -45,7 +45,7 @@ def make_node_class():
         DecodeError,
         ImagePreparer,
         decode_camera_info,
-                decode_image_message,
+        decode_image_message,
         decode_velocity,
         stamp_ns,
     )
@@ -65,6 +65,9 @@ def make_node_class():
         def __init__(self, **kwargs) -> None:
             super().__init__('calibrator', **kwargs)
             self.cfg = declare_config(self)
+            # the trainer thread holds the GIL between torch ops; with Python's default 5 ms switch
+            # interval every callback waits that long per GIL hand-over and DDS queues overflow
+            sys.setswitchinterval(self.cfg.node.gil_switch_ms * 1e-3)
             if not self.cfg.cameras:
                 raise ValueError('parameter cameras.names is empty: configure the rig (see config/ddad6.yaml)')
             self.names = [c.name for c in self.cfg.cameras]

@@ -95,6 +95,7 @@ def test_node_end_to_end(stop_bag, tmp_path):
             frame_t, frame_v = (traj[:, 0] - traj[0, 0]) * 1e-9 + 0.2, traj[:, 4]
             pause_at = frame_t[np.argmin(np.where(frame_t > 2.0, frame_v, np.inf))]  # middle of the stop
             start_wall, first, paused = time.monotonic(), None, False
+            sent = {'sensor_msgs/msg/CompressedImage': 0, 'nav_msgs/msg/Odometry': 0, 'sensor_msgs/msg/CameraInfo': 0}
             for conn, t, raw in reader.messages(connections=conns):
                 first = first or t
                 bag_time[0] = (t - first) * 1e-9
@@ -108,6 +109,7 @@ def test_node_end_to_end(stop_bag, tmp_path):
                 if delay > 0:
                     time.sleep(delay)
                 pubs[conn.topic].publish(deserialize_message(bytes(raw), TYPES[conn.msgtype]))
+                sent[conn.msgtype] += 1
         time.sleep(0.3)
         playing[0] = False
         assert _wait(lambda: node.trainer.finished, 240), f'curriculum did not finish: {node.pipeline.stats.as_dict()}'
@@ -121,7 +123,12 @@ def test_node_end_to_end(stop_bag, tmp_path):
         after = [lvl for t, lvl, _, v in diag_log if t > stop_end and v > 4.0]
         assert during and all(lvl == DiagnosticStatus.WARN[0] for lvl in during), diag_log
         assert after and after[-1] == DiagnosticStatus.OK[0], diag_log[-5:]
-        assert node.pipeline.stats.dropped['stopped'] > 0
+        stats = node.pipeline.stats.as_dict()
+        assert stats['dropped']['stopped'] > 0, stats
+        # a reliable replay loses nothing: the executor keeps up while the trainer thread runs
+        received = sum(stats['images'].values()) + stats['dropped'].get('no_camera_info', 0)
+        assert received == sent['sensor_msgs/msg/CompressedImage'], (sent, stats)
+        assert stats['velocities'] == sent['nav_msgs/msg/Odometry'], (sent, stats)
         assert _wait(lambda: DiagnosticStatus.STALE[0] in stale_log, 10)  # inputs stopped -> STALE
 
         # a late subscriber still gets the latched extrinsics, frame ids and direction right
