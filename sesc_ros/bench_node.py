@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .config import apply_overrides
+
 
 def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, timeout_s: float = 1800.0,
                out_dir: str = 'out/bench_node') -> dict:
@@ -25,16 +27,14 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
     from .calibrate import ground_truth_for
-    from .config import apply_overrides, load_config
+    from .config import load_config
     from .evaluation import extrinsic_errors, format_table, mean_errors
     from .groundtruth import read_ground_truth
     from .ingest.bag_source import open_bag, resolve_cameras
     from .node import make_node_class, spin_in_thread
 
-    raw = yaml.safe_load(Path(config).read_text())['calibrator']['ros__parameters']
-    raw = apply_overrides(raw, overrides + [f'node.save_dir={out_dir}', 'node.input_qos=reliable',
-                                            'node.after_convergence=idle'])
-    params = [Parameter(k, value=v) for k, v in _flatten(raw).items()]
+    params = [Parameter(k, value=v) for k, v in node_parameters(
+        config, overrides + [f'node.save_dir={out_dir}', 'node.input_qos=reliable', 'node.after_convergence=idle'])]
     cfg = load_config(config, overrides)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -94,6 +94,12 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
         rclpy.shutdown(context=ctx)
         spin_thread.join(10)
         assert not [t for t in threading.enumerate() if t.name == 'sesc-trainer']
+
+
+def node_parameters(config: str, overrides: list[str]) -> list[tuple[str, object]]:
+    """(name, value) ROS parameters of a `calibrator: ros__parameters:` file with ``--set`` overrides."""
+    raw = yaml.safe_load(Path(config).read_text())['calibrator']['ros__parameters']
+    return list(_flatten(apply_overrides(raw, overrides)).items())
 
 
 def _flatten(d: dict, prefix: str = '') -> dict:

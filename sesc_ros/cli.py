@@ -93,6 +93,15 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == 'render':
         bench.bench_render()
         return 0
+    if args.what == 'load':
+        from .bench_load import bench_load
+
+        spec = {'rate_hz': args.rate if args.rate != 1.0 else 10.0, 'seconds': args.seconds,
+                'width': args.width, 'height': args.height, 'odom_rate_hz': args.odom_rate}
+        result = bench_load(args.config or 'config/ddad6.yaml', args.set, spec)
+        if args.json:
+            Path(args.json).write_text(json.dumps(result, indent=2))
+        return 0 if not result['trainer_error'] else 1
     if not args.bag:
         print('sesc bench: error: BAG is required for ingest and accuracy', file=sys.stderr)
         return 2
@@ -183,8 +192,13 @@ def build_parser() -> argparse.ArgumentParser:
     conv.set_defaults(handler=_convert)
 
     b = sub.add_parser('bench', help='measurements: render / ingest speed, accuracy per stage with ablations')
-    b.add_argument('what', choices=['render', 'ingest', 'accuracy', 'node'])
-    b.add_argument('--rate', type=float, default=1.0, help='node: playback rate (1 = as recorded)')
+    b.add_argument('what', choices=['render', 'ingest', 'accuracy', 'node', 'load'])
+    b.add_argument('--rate', type=float, default=1.0,
+                   help='node: playback rate (1 = as recorded); load: camera rate in Hz (default 10)')
+    b.add_argument('--seconds', type=float, default=30.0, help='load: how long the publisher runs')
+    b.add_argument('--width', type=int, default=640, help='load: published image width')
+    b.add_argument('--height', type=int, default=384, help='load: published image height')
+    b.add_argument('--odom-rate', type=float, default=100.0, help='load: odometry rate in Hz')
     b.add_argument('bag', nargs='?', default=None)
     b.add_argument('--no-prior', action='store_true')
     b.add_argument('--no-ablations', action='store_true')

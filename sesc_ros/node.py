@@ -35,7 +35,6 @@ def make_node_class():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import TransformStamped
     from nav_msgs.msg import Odometry
-    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
@@ -45,7 +44,6 @@ def make_node_class():
         DecodeError,
         ImagePreparer,
         decode_camera_info,
-        decode_image_message,
         decode_velocity,
         stamp_ns,
     )
@@ -94,9 +92,7 @@ def make_node_class():
             if self.cfg.odometry_type.endswith('TwistStamped'):
                 from geometry_msgs.msg import TwistStamped
                 odom_type = TwistStamped
-            # velocity in its own callback group: it never waits behind a queue of image callbacks
-            self.create_subscription(odom_type, self.cfg.odometry_topic, self._on_velocity, qos_in,
-                                     callback_group=MutuallyExclusiveCallbackGroup())
+            self.create_subscription(odom_type, self.cfg.odometry_topic, self._on_velocity, qos_in)
             # depth = number of cameras and every publish carries all of them: a late subscriber gets
             # exactly the latest transform of each camera
             latched = QoSProfile(depth=len(self.names), reliability=ReliabilityPolicy.RELIABLE,
@@ -151,7 +147,7 @@ def make_node_class():
                 self.pipeline.drop('no_camera_info')
                 return
             try:
-                self.pipeline.add_image(name, stamp_ns(msg), prep(decode_image_message(msg, compressed)))
+                self.pipeline.add_image(name, stamp_ns(msg), prep.from_message(msg, compressed))
             except DecodeError as exc:
                 self.pipeline.drop(exc.reason)
                 self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
@@ -282,13 +278,13 @@ def main(argv: list[str] | None = None) -> int:
         argparse.ArgumentParser(prog='calibrator', usage=USAGE).print_help()
         return 0
     import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=[sys.argv[0], *argv])
     node = None
     try:
         node = make_node_class()()
-        executor = MultiThreadedExecutor(num_threads=2)
+        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -305,11 +301,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def make_executor(context=None):
+    """The node's executor: single-threaded on purpose.
+
+    Callbacks only decode and enqueue (about 1 ms each) and training has its own thread; rclpy's
+    MultiThreadedExecutor spends about twice the callbacks' own time in Python bookkeeping, which
+    on 2 cores lost half the images of 6 cameras at 30 Hz (`sesc bench load`, docs/benchmarks.md).
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor(context=context)
+
+
 def spin_in_thread(node, context) -> tuple[threading.Thread, object]:
     """Spin ``node`` on its own executor thread (tests and embedding)."""
-    from rclpy.executors import MultiThreadedExecutor
-
-    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor = make_executor(context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import importlib
 import math
 import os
 import threading
@@ -66,6 +67,9 @@ class Trainer:
                  prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None) -> None:
         self.cfg = cfg
         torch.set_num_threads(cfg.train.threads)
+        # torch.optim imports torch._dynamo on the first optimiser (about 2 s, holding the import
+        # lock and the GIL): pay it here, before a live node's callbacks depend on the GIL
+        importlib.import_module('torch._dynamo')
         self.device = select_device(cfg.train.device)
         backward = {c.name: c.backward for c in cfg.cameras}
         torch.manual_seed(cfg.train.seed)

@@ -10,7 +10,7 @@ from bagtools import START, drive_messages, write_bag
 from sesc_ros import bag_messages as bm
 from sesc_ros.config import load_config
 from sesc_ros.ingest.bag_source import BagError, open_bag, replay, resolve_cameras
-from sesc_ros.ingest.decode import decode_compressed, decode_image
+from sesc_ros.ingest.decode import ImagePreparer, decode_camera_info, decode_compressed, decode_image
 from sesc_ros.ingest.pipeline import IngestPipeline
 from sesc_ros.sim.simulate import SimConfig, simulate
 
@@ -44,6 +44,30 @@ def test_padded_rows_and_compressed_formats_decode():
     decoded = decode_compressed(jpg).astype(int)
     assert np.abs(decoded - smooth).mean() < 3.0
     assert np.abs(decoded[..., ::-1] - smooth).mean() > 50
+
+
+@pytest.mark.parametrize('D', [None, [-0.2, 0.05, 0.001, -0.001, 0.0]])
+def test_reduced_jpeg_decode_matches_a_full_decode(D):
+    """A 640x384 JPEG for 160x96 training decodes at 1/4 (DCT scaling) with the same result as a full
+    decode + undistortion + resize, up to JPEG rounding; K is the same either way."""
+    from skimage import data as skdata
+
+    rgb = cv2.resize(skdata.astronaut(), (640, 384), interpolation=cv2.INTER_AREA)
+    K = np.array([[500.0, 0, 320], [0, 500, 192], [0, 0, 1]])
+    intr = decode_camera_info(bm.camera_info_msg(K, 640, 384, 1, 'f', D))
+    prep = ImagePreparer(intr, 160, 96)
+    assert prep.reduce == 4
+    msg = bm.compressed_image_msg(rgb, 1, 'f', quality=95)
+    fast = prep.from_message(msg, compressed=True).astype(float)
+    full = prep(decode_compressed(msg)).astype(float)
+    assert fast.shape == full.shape == (96, 160, 3)
+    # geometrically aligned to a hundredth of a pixel; intensities differ by resampling blur only
+    (dx, dy), _ = cv2.phaseCorrelate(fast.mean(-1), full.mean(-1))
+    assert math.hypot(dx, dy) < 0.05
+    assert np.abs(fast - full)[4:-4, 4:-4].mean() < (1.0 if D is None else 4.0)
+    assert np.abs(fast - prep(rgb[::-1]).astype(float)).mean() > 20  # the comparison can fail
+    assert np.allclose(prep.K, ImagePreparer(intr, 160, 96).K)
+    assert np.allclose(prep.K[:2, :2], K[:2, :2] / 4) and prep.K[0, 2] == pytest.approx(79.5 + 0.125)
 
 
 def _samples(path, cfg=None):

@@ -20,7 +20,6 @@ from .decode import (
     DecodeError,
     ImagePreparer,
     decode_camera_info,
-        decode_image_message,
     decode_velocity,
     stamp_ns,
 )
@@ -249,8 +248,8 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
                     if name not in preparers:
                         pipeline.drop('no_camera_info')
                         continue
-                    rgb = decode_image_message(msg, conn.msgtype.endswith('CompressedImage'))
-                    pipeline.add_image(name, stamp_ns(msg), preparers[name](rgb))
+                    rgb = preparers[name].from_message(msg, conn.msgtype.endswith('CompressedImage'))
+                    pipeline.add_image(name, stamp_ns(msg), rgb)
             except DecodeError as exc:
                 pipeline.drop(exc.reason)
     except BagError:

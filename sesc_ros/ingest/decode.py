@@ -52,20 +52,28 @@ def decode_image(msg) -> np.ndarray:
     return np.ascontiguousarray(img[..., :3])
 
 
-def decode_compressed(msg) -> np.ndarray:
-    """sensor_msgs/CompressedImage (jpeg, png) -> (H, W, 3) uint8 RGB."""
+_REDUCED_READ = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
+                 8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
+def decode_compressed_bgr(msg, reduce: int = 1) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png) -> (H/reduce, W/reduce, 3) uint8 BGR.
+
+    ``reduce`` > 1 lets libjpeg decode straight to a smaller size (DCT scaling), several times
+    faster than a full decode followed by a resize.
+    """
     data = msg.data
     buf = data if isinstance(data, np.ndarray) else np.frombuffer(bytes(data), np.uint8)
     buf = buf.astype(np.uint8, copy=False).reshape(-1)
-    img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+    img = cv2.imdecode(buf, _REDUCED_READ[reduce]) if buf.size else None
     if img is None:
         raise DecodeError(f'compressed image ({msg.format or "unknown format"}) could not be decoded')
-    return np.ascontiguousarray(img[..., ::-1])
+    return img
 
 
-def decode_image_message(msg, compressed: bool) -> np.ndarray:
-    """Image or CompressedImage -> (H, W, 3) uint8 RGB."""
-    return decode_compressed(msg) if compressed else decode_image(msg)
+def decode_compressed(msg) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png) -> (H, W, 3) uint8 RGB."""
+    return cv2.cvtColor(decode_compressed_bgr(msg), cv2.COLOR_BGR2RGB)
 
 
 @dataclass(frozen=True)
@@ -92,29 +100,58 @@ def decode_camera_info(msg) -> Intrinsics:
     return Intrinsics(K, D, int(msg.width), int(msg.height), msg.distortion_model)
 
 
+def _scale_K(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """K for an image resized by (sx, sy), pixel centres kept aligned."""
+    return np.array([[K[0, 0] * sx, 0.0, (K[0, 2] + 0.5) * sx - 0.5],
+                     [0.0, K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5], [0.0, 0.0, 1.0]])
+
+
 class ImagePreparer:
-    """Undistort (when D is non-zero) and resize to the training resolution, scaling K to match."""
+    """Undistort (when D is non-zero) and resize to the training resolution, scaling K to match.
+
+    Compressed messages are decoded at the largest power-of-two reduction that still covers the
+    training size (a 640x384 JPEG for 160x96 training decodes at 1/4), with the undistortion
+    maps built at that size; the result matches a full decode to within JPEG rounding.
+    """
 
     def __init__(self, intr: Intrinsics, width: int, height: int) -> None:
         self.intr, self.width, self.height = intr, width, height
-        sx, sy = width / intr.width, height / intr.height
-        K = intr.K
-        self.K = np.array([[K[0, 0] * sx, 0.0, (K[0, 2] + 0.5) * sx - 0.5],
-                           [0.0, K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5], [0.0, 0.0, 1.0]])
-        self._maps = None
+        self.K = _scale_K(intr.K, width / intr.width, height / intr.height)
+        self.reduce = max(r for r in (1, 2, 4, 8) if intr.width % r == 0 and intr.height % r == 0
+                          and intr.width // r >= width and intr.height // r >= height)
+        self._maps = self._maps_reduced = None
         if intr.distorted:
-            self._maps = cv2.initUndistortRectifyMap(K, intr.D, None, K, (intr.width, intr.height), cv2.CV_32FC1)
+            size = (intr.width, intr.height)
+            self._maps = cv2.initUndistortRectifyMap(intr.K, intr.D, None, intr.K, size, cv2.CV_32FC1)
+            K_r = _scale_K(intr.K, 1 / self.reduce, 1 / self.reduce)
+            self._maps_reduced = cv2.initUndistortRectifyMap(
+                K_r, intr.D, None, K_r, (intr.width // self.reduce, intr.height // self.reduce), cv2.CV_32FC1)
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        """A full-resolution (H, W, 3) image -> training resolution."""
         h, w = rgb.shape[:2]
         if (w, h) != (self.intr.width, self.intr.height):
             raise DecodeError(f'image is {w}x{h} but its camera_info says {self.intr.width}x{self.intr.height}',
                               reason='size_mismatch')
-        if self._maps is not None:
-            rgb = cv2.remap(rgb, *self._maps, cv2.INTER_LINEAR)
-        if (w, h) != (self.width, self.height):
-            rgb = cv2.resize(rgb, (self.width, self.height), interpolation=cv2.INTER_AREA)
-        return rgb
+        return self._finish(rgb, self._maps)
+
+    def from_message(self, msg, compressed: bool) -> np.ndarray:
+        """An Image / CompressedImage message -> (height, width, 3) uint8 RGB at training resolution."""
+        if not compressed:
+            return self(decode_image(msg))
+        bgr = decode_compressed_bgr(msg, self.reduce)
+        h, w = bgr.shape[:2]
+        if (w, h) != (self.intr.width // self.reduce, self.intr.height // self.reduce):
+            raise DecodeError(f'image is about {w * self.reduce}x{h * self.reduce} but its camera_info says '
+                              f'{self.intr.width}x{self.intr.height}', reason='size_mismatch')
+        return cv2.cvtColor(self._finish(bgr, self._maps_reduced), cv2.COLOR_BGR2RGB)
+
+    def _finish(self, img: np.ndarray, maps) -> np.ndarray:
+        if maps is not None:
+            img = cv2.remap(img, *maps, cv2.INTER_LINEAR)
+        if img.shape[:2] != (self.height, self.width):
+            img = cv2.resize(img, (self.width, self.height), interpolation=cv2.INTER_AREA)
+        return img
 
 
 def decode_velocity(msg, msgtype: str) -> tuple[float, float]:
