@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .calibrate import ingest_bag
+from .calibrate import choose_prior, ingest_bag
 from .config import Config
 from .evaluation import depth_metrics, extrinsic_errors, mean_errors
 from .groundtruth import read_ground_truth
@@ -86,7 +86,7 @@ def bench_accuracy(bag: str, cfg: Config, use_prior: bool, ablations: bool = Tru
 
     ing = ingest_bag(bag, cfg, progress=False)
     gt = ground_truth_for(read_ground_truth(Path(bag) / 'ground_truth.yaml'), ing.cams)
-    prior = ing.cams.prior_extrinsics() if use_prior else None
+    prior = choose_prior(ing, [c.name for c in ing.cfg.cameras], use_prior)
     variants = {'full': []}
     if ablations:
         variants.update({'without stage 2 (rotation)': ['rotation'], 'without stage 3 (extrinsics)': ['extrinsics']})

@@ -15,7 +15,7 @@ from .evaluation import extrinsic_errors, format_table, mean_errors
 from .groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
-from .results import write_results
+from .results import load_prior, write_results
 from .sample import Sample
 from .trainer import Snapshot, Trainer
 
@@ -84,6 +84,16 @@ def _error_postfix(snap: Snapshot, gt: GroundTruth | None, reference: str) -> di
     return post
 
 
+def choose_prior(ing: IngestedBag, names: list[str], use_prior: bool) -> dict[str, np.ndarray] | None:
+    """ingest.prior_file when set, else the bag's /tf_static (unless ``use_prior`` is false)."""
+    if ing.cfg.ingest.prior_file:
+        prior, missing = load_prior(ing.cfg.ingest.prior_file, ing.cfg.reference_name, names)
+        print(f'prior: {ing.cfg.ingest.prior_file}' + (f' (not covering {", ".join(missing)})' if missing else ''),
+              file=sys.stderr)
+        return prior
+    return ing.cams.prior_extrinsics() if use_prior else None
+
+
 def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: str | Path | None = None,
               resume: bool = False, progress: bool = True, use_prior: bool = True) -> int:
     """The whole curriculum over one bag; writes the results folder. Returns a process exit code."""
@@ -98,8 +108,8 @@ def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: s
     if ground_truth or gt_path.exists():
         gt = ground_truth_for(read_ground_truth(gt_path), ing.cams)
         print(f'ground truth: {gt_path}', file=sys.stderr)
-    prior = ing.cams.prior_extrinsics() if use_prior else None
     names = [c.name for c in ing.cfg.cameras]
+    prior = choose_prior(ing, names, use_prior)
     trainer = Trainer(ing.cfg, names, ing.samples, prior=prior, checkpoint_dir=out_dir)
     ckpt = out_dir / 'checkpoint.pt'
     if resume:

@@ -60,6 +60,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     from .calibrate import calibrate
 
     cfg = _load_cfg(args)
+    if args.prior:
+        cfg.ingest.prior_file = args.prior
     return calibrate(args.bag, cfg, args.out, args.ground_truth, args.resume, not args.quiet,
                      use_prior=not args.no_prior)
 
@@ -170,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help='ground-truth YAML (default: <bag>/ground_truth.yaml when it exists)')
     cal.add_argument('--resume', action='store_true', help='continue from <out>/checkpoint.pt')
     cal.add_argument('--no-prior', action='store_true', help='ignore /tf_static; start from zero / (pi, 0, pi)')
+    cal.add_argument('--prior', default=None, metavar='CALIBRATION',
+                     help='start from a saved calibration.yaml or results folder (ingest.prior_file)')
     _add_config_args(cal)
     cal.set_defaults(handler=_calibrate)
 

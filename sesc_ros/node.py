@@ -49,7 +49,7 @@ def make_node_class():
     )
     from .ingest.pipeline import IngestPipeline
     from .ingest.sample_buffer import SampleBuffer
-    from .results import write_results
+    from .results import load_prior, write_results
     from .ros_params import declare_config
     from .trainer import Trainer, TrainerThread
     from .transforms import quaternion_from_matrix, rpy_from_matrix
@@ -77,6 +77,11 @@ def make_node_class():
             self.last_image: dict[str, float] = {}
             self.last_velocity: tuple[float, float] | None = None  # (speed, wall time)
             self.callback_seconds: collections.deque[float] = collections.deque(maxlen=100_000)  # image callbacks
+            self.prior = None
+            if self.cfg.ingest.prior_file:
+                self.prior, missing = load_prior(self.cfg.ingest.prior_file, self.reference, self.names)
+                self.get_logger().info(f'prior: {self.cfg.ingest.prior_file}'
+                                       + (f' (not covering {", ".join(missing)})' if missing else ''))
             self._start_trainer()
             if self.cfg.node.load_on_start:
                 self.trainer.load_checkpoint(self.cfg.node.load_on_start)
@@ -116,7 +121,8 @@ def make_node_class():
 
         # ---- trainer lifecycle ------------------------------------------------------------------
         def _start_trainer(self) -> None:
-            self.trainer = Trainer(self.cfg, self.names, self.buffer, checkpoint_dir=self.cfg.node.save_dir)
+            self.trainer = Trainer(self.cfg, self.names, self.buffer, prior=self.prior,
+                                   checkpoint_dir=self.cfg.node.save_dir)
             refine = self.cfg.train.stages.get('end_to_end')
             steps = 0
             if self.cfg.node.after_convergence == 'refine':
@@ -255,7 +261,7 @@ def make_node_class():
                 snap = self.trainer.snapshot()
                 data = {'source': 'live', 'ingest': self.pipeline.stats.as_dict(), 'samples_buffered': len(self.buffer),
                         'samples_seen': snap.samples_seen, 'steps': snap.global_step}
-                write_results(self.cfg.node.save_dir, snap, self.cfg.cameras, self.reference, None, data,
+                write_results(self.cfg.node.save_dir, snap, self.cfg.cameras, self.reference, self.prior, data,
                               log=self.trainer.log_rows(), stage_names=[s.name for s in self.trainer.stages])
                 self.trainer.save_checkpoint()
                 response.success, response.message = True, f'results written to {self.cfg.node.save_dir}'

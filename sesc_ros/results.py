@@ -132,6 +132,26 @@ def read_calibration(path: Path) -> tuple[str, dict[str, np.ndarray]]:
     return doc['reference'], out
 
 
+def load_prior(path: str | Path, reference: str, names: list[str]) -> tuple[dict[str, np.ndarray], list[str]]:
+    """A saved calibration as the rig prior: (name -> T_cam_from_ref, cameras it does not cover).
+
+    A file calibrated against another reference camera is re-expressed in ``reference`` (which it
+    must hold); cameras it lacks start from the default initialisation.
+    """
+    try:
+        file_ref, T = read_calibration(Path(path))
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f'ingest.prior_file: {exc}') from None
+    if reference != file_ref:
+        if reference not in T:
+            raise ValueError(f'ingest.prior_file: {path} has reference {file_ref!r} and no camera {reference!r} '
+                             f'to re-express it in')
+        to_file_ref = np.linalg.inv(T[reference])  # T_fileref_from_ref
+        T = {n: E @ to_file_ref for n, E in T.items()}
+    prior = {n: T[n] for n in names if n in T}
+    return prior, [n for n in names if n not in T]
+
+
 def evaluate_table(result: Path, gt: GroundTruth) -> tuple[str, list[CameraError]]:
     reference, pred = read_calibration(result)
     if reference != gt.reference:

@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
@@ -18,7 +19,7 @@ from std_srvs.srv import Trigger
 from sesc_ros.groundtruth import read_ground_truth
 from sesc_ros.ingest.bag_source import open_bag
 from sesc_ros.node import make_node_class, spin_in_thread
-from sesc_ros.results import evaluate_table
+from sesc_ros.results import FORMAT, evaluate_table
 from sesc_ros.sim.simulate import SimConfig, simulate
 from sesc_ros.transforms import matrix_from_quaternion, transform
 
@@ -170,3 +171,41 @@ def test_node_end_to_end(stop_bag, tmp_path):
     spin_thread.join(10)
     assert not node.thread.alive
     assert not [t for t in threading.enumerate() if t.name == 'sesc-trainer']
+
+
+def test_node_starts_from_a_saved_calibration(stop_bag, tmp_path):
+    """ingest.prior_file: a calibration saved against another reference camera is re-expressed in the
+    node's reference, published latched before any training, and a missing file is a clear error."""
+    gt = read_ground_truth(stop_bag / 'ground_truth.yaml').extrinsics()  # T_cam_from_left
+    to_left = np.linalg.inv(gt['right'])  # T_left_from_right
+    doc = {'format': FORMAT, 'reference': 'right',
+           'cameras': [{'name': n, 'T_cam_from_ref': (gt[n] @ to_left).tolist()} for n in ('left', 'right')]}
+    (tmp_path / 'calibration.yaml').write_text(yaml.safe_dump(doc))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        params = _params(tmp_path / 'live') + [Parameter('ingest.prior_file', value=str(tmp_path))]
+        node = make_node_class()(context=ctx, parameter_overrides=params)
+        spin_thread, executor = spin_in_thread(node, ctx)
+        got: list[TransformStamped] = []
+        late = rclpy.create_node('sesc_test_prior', context=ctx)
+        late.create_subscription(TransformStamped, '/sesc/extrinsics', got.append, QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        l_exec = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        l_exec.add_node(late)
+        deadline = time.monotonic() + 20
+        while len(got) < 2 and time.monotonic() < deadline:
+            l_exec.spin_once(timeout_sec=0.1)
+        tr = {m.child_frame_id: m.transform for m in got}['cam_right']
+        pose = transform(matrix_from_quaternion([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w]),
+                         np.array([tr.translation.x, tr.translation.y, tr.translation.z]))
+        assert np.allclose(pose, np.linalg.inv(gt['right']), atol=1e-6)
+        node.shutdown()
+        executor.shutdown()
+        spin_thread.join(10)
+        node.destroy_node()
+        bad = _params(tmp_path / 'live') + [Parameter('ingest.prior_file', value=str(tmp_path / 'missing'))]
+        with pytest.raises(ValueError, match='ingest.prior_file'):
+            make_node_class()(context=ctx, parameter_overrides=bad)
+    finally:
+        rclpy.shutdown(context=ctx)
