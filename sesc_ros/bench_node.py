@@ -17,7 +17,9 @@ from .config import apply_overrides
 
 
 def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, timeout_s: float = 1800.0,
-               out_dir: str = 'out/bench_node') -> dict:
+               out_dir: str = 'out/bench_node', use_prior: bool = True) -> dict:
+    """With ``use_prior`` the node starts from the bag's /tf_static, written to a calibration file
+    (``ingest.prior_file``), as `sesc calibrate` does from the bag itself."""
     import rclpy
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
@@ -32,10 +34,20 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
     from .groundtruth import read_ground_truth
     from .ingest.bag_source import open_bag, resolve_cameras
     from .node import make_node_class, spin_in_thread
+    from .results import write_calibration_file
 
-    params = [Parameter(k, value=v) for k, v in node_parameters(
-        config, overrides + [f'node.save_dir={out_dir}', 'node.input_qos=reliable', 'node.after_convergence=idle'])]
     cfg = load_config(config, overrides)
+    extra = [f'node.save_dir={out_dir}', 'node.input_qos=reliable', 'node.after_convergence=idle']
+    prior_note = 'no prior'
+    if use_prior:
+        with open_bag(bag) as reader:
+            cams = resolve_cameras(reader, cfg)
+        if cams.prior_extrinsics():
+            prior = write_calibration_file(Path(out_dir) / 'prior' / 'calibration.yaml', cams.prior_extrinsics(),
+                                           cams.cameras, cams.reference)
+            extra.append(f'ingest.prior_file={prior}')
+            prior_note = 'prior: the bag\'s /tf_static'
+    params = [Parameter(k, value=v) for k, v in node_parameters(config, overrides + extra)]
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = make_node_class()(context=ctx, parameter_overrides=params)
@@ -82,9 +94,9 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
             'max_rss_mb': round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
             'trainer_steps_during_play': steps_at_end_of_play, 'trainer_steps': snap.global_step,
             'seconds_to_finish': round(time.monotonic() - t_start, 1), 'trainer_error': node.thread.error,
-            'mean_translation_m': mean_errors(errs)[0], 'mean_rotation_deg': mean_errors(errs)[1],
+            'prior': prior_note, 'mean_translation_m': mean_errors(errs)[0], 'mean_rotation_deg': mean_errors(errs)[1],
         }
-        print(format_table(errs, 'live node: errors against ground truth (start: zero / (pi, 0, pi), no prior)'))
+        print(format_table(errs, f'live node: errors against ground truth ({prior_note})'))
         print(json.dumps(result, indent=2))
         return result
     finally:

@@ -84,6 +84,16 @@ def _error_postfix(snap: Snapshot, gt: GroundTruth | None, reference: str) -> di
     return post
 
 
+def describe_rotation_fit(fit: dict[str, dict]) -> str:
+    """Stage 2's guard, one line per camera."""
+    lines = ['stage 2 fit (residual vs reference ego-rotation; direction of travel):']
+    for name, v in fit.items():
+        verdict = 'KEPT START (ego-motion fits no rigid rig)' if v['kept_start'] else 'accepted'
+        lines.append(f'  {name:<14} rotation {v["rotation_residual_deg"]:.3f} deg ({v["rotation_residual_ratio"]:.2f}x)'
+                     f'  direction {v["direction_residual_deg"]:.2f} deg  {verdict}')
+    return '\n'.join(lines)
+
+
 def choose_prior(ing: IngestedBag, names: list[str], use_prior: bool) -> dict[str, np.ndarray] | None:
     """ingest.prior_file when set, else the bag's /tf_static (unless ``use_prior`` is false)."""
     if ing.cfg.ingest.prior_file:
@@ -138,6 +148,8 @@ def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: s
                     errs = extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name)
                     tqdm.write(format_table(errs, f'after stage {trainer.stages[current].name} '
                                                   f'(step {snap.global_step})'), file=sys.stderr)
+                if trainer.stages[current].full_batch_motion and trainer.rotation_fit:
+                    tqdm.write(describe_rotation_fit(trainer.rotation_fit), file=sys.stderr)
                 current = snap.stage_index
             bar.update(1)
             if trainer.global_step % 5 == 0 or snap.finished:
@@ -151,8 +163,8 @@ def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: s
     data_used = {'bag': str(bag), 'samples': len(ing.samples), 'samples_seen': snap.samples_seen,
                  'ingest': ing.stats.as_dict(), 'ingest_seconds': round(ing.seconds, 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step}
-    write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt, trainer.log_rows(),
-                  [s.name for s in trainer.stages])
+    report = write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt,
+                           trainer.log_rows(), [s.name for s in trainer.stages], ing.cams.camera_info)
     if interrupted:
         print(f'\ninterrupted at step {snap.global_step}; partial results in {out_dir}. '
               f'Continue with: sesc calibrate {bag} --out {out_dir} --resume', file=sys.stderr)
@@ -161,6 +173,10 @@ def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: s
         print(format_table(extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name),
                            f'final errors against ground truth ({snap.global_step} steps, '
                            f'{data_used["train_seconds"]:.0f} s)'))
+    for name, e in report.get('intrinsics_vs_ground_truth', {}).items():
+        print(f'{name:<14} focal error {e["camera_info_focal_error_pct"]:+.2f} % (CameraInfo) -> '
+              f'{e["learned_focal_error_pct"]:+.2f} % (learned), principal point '
+              f'{e["learned_principal_point_error_px"]:.2f} px off')
     print(f'converged: {snap.quality.converged} ({snap.quality.reason})')
     print(f'results: {out_dir}/calibration.yaml, calibration.urdf.xml, static_transforms.sh, report.json, '
           'convergence.png')

@@ -38,7 +38,8 @@ def _simulate(args: argparse.Namespace) -> int:
     cfg = SimConfig(rig=args.preset, width=args.width, height=args.height, seconds=args.seconds,
                     rate_hz=args.rate, trajectory=args.trajectory, seed=args.seed,
                     compressed=not args.raw, prior_noise_deg=args.prior_noise_deg,
-                    prior_noise_m=args.prior_noise_m, depth=args.depth, workers=args.workers,
+                    prior_noise_m=args.prior_noise_m, focal_error=args.focal_error,
+                    depth=args.depth, workers=args.workers,
                     noise_std=args.noise, stamp_jitter_ms=args.jitter_ms, speed_noise_std=args.speed_noise,
                     speed_bias=args.speed_bias, parked_cars=not args.no_parked_cars, storage=args.storage)
     try:
@@ -114,7 +115,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == 'node':
         from .bench_node import bench_node
 
-        result = bench_node(args.bag, args.config, args.set, rate=args.rate)
+        result = bench_node(args.bag, args.config, args.set, rate=args.rate, use_prior=not args.no_prior)
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2))
         return 0 if not result['trainer_error'] else 1
@@ -153,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--raw', action='store_true', help='sensor_msgs/Image instead of CompressedImage (jpeg)')
     sim.add_argument('--prior-noise-deg', type=float, default=0.0, help='perturb the /tf_static nominal rig')
     sim.add_argument('--prior-noise-m', type=float, default=0.0)
+    sim.add_argument('--focal-error', type=float, default=0.0,
+                     help='CameraInfo focal lengths off by up to this fraction per camera '
+                          '(the true K stays in ground_truth.yaml)')
     sim.add_argument('--noise', type=float, default=0.008, help='pixel noise std (fraction of full scale)')
     sim.add_argument('--jitter-ms', type=float, default=1.0, help='capture time jitter between cameras')
     sim.add_argument('--speed-noise', type=float, default=0.02, help='odometry speed noise std (m/s)')

@@ -56,6 +56,9 @@ class SescModel(nn.Module):
         # constant direction for every camera; the bias lets each camera learn its mean direction of
         # travel first and the shared net the per-frame residual.
         self.pose_bias = nn.Parameter(torch.zeros(len(rig.names), 3))
+        # SESC(I): per-camera corrections (log fx, log fy, cx / W, cy / H) to the CameraInfo intrinsics;
+        # zero is the CameraInfo, and they are used only with train.learn_intrinsics
+        self.intrinsics_delta = nn.Parameter(torch.zeros(len(rig.names), 4))
         self.rig = rig
         names = rig.names
         self.ref_index = names.index(rig.reference)
@@ -71,6 +74,18 @@ class SescModel(nn.Module):
         with torch.no_grad():
             R = self.rig.rotations()  # (N, 3, 3) R_{cam <- ref}
             self.pose_bias.copy_((-scale * R[:, :, 2]).to(self.pose_bias))
+
+    def intrinsics(self, K: Tensor) -> Tensor:
+        """K (B, N, 3, 3) with the learned corrections applied (unchanged without SESC(I))."""
+        if not self.cfg.train.learn_intrinsics:
+            return K
+        d = self.intrinsics_delta.to(K)
+        size = K.new_tensor([self.cfg.model.width, self.cfg.model.height])
+        out = K.clone()
+        out[..., 0, 0] = K[..., 0, 0] * d[:, 0].exp()
+        out[..., 1, 1] = K[..., 1, 1] * d[:, 1].exp()
+        out[..., :2, 2] = K[..., :2, 2] + d[:, 2:] * size
+        return out
 
     def predict_poses(self, batch: Batch) -> Tensor:
         B, N = batch.size
@@ -93,7 +108,7 @@ class SescModel(nn.Module):
         if with_depth:
             imgs = batch.images.flatten(0, 1)
             with torch.set_grad_enabled(grad_depth and torch.is_grad_enabled()):
-                depth = self.depth_net(imgs[:, 1], batch.K.flatten(0, 1)[:, 0, 0])
+                depth = self.depth_net(imgs[:, 1], self.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])
         return Forward(depth, poses)
 
     def losses(self, batch: Batch, out: Forward, terms: frozenset[str]) -> dict[str, Tensor]:
@@ -110,7 +125,7 @@ class SescModel(nn.Module):
             return result
         imgs = batch.images  # (B, N, 3, 3, H, W)
         H, W = imgs.shape[-2:]
-        K = batch.K
+        K = self.intrinsics(batch.K)
         temporal = imgs.new_zeros(())
         spatial = imgs.new_zeros(())
         smooth = imgs.new_zeros(())

@@ -218,6 +218,9 @@ def make_node_class():
                       'translation_change_m': f'{max(q.trans_change_m.values(), default=0.0):.5f}',
                       'mean_speed_mps': f'{q.mean_speed:.2f}', 'turning_fraction': f'{q.turning_fraction:.2f}',
                       'converged': q.converged, 'step_time_s': f'{snap.step_time_s:.3f}'}
+            kept = [n for n, v in q.rotation_fit.items() if v['kept_start']]
+            if kept:  # stage 2 found the ego-motion of these cameras inconsistent with any rigid rig
+                values['stage2_kept_start'] = ' '.join(kept)
             values.update({f'dropped.{k}': v for k, v in stats['dropped'].items() if v})
             inputs_stale = (not self.last_image or now - max(self.last_image.values()) > stale_s)
             speed = self.last_velocity[0] if self.last_velocity else 0.0
@@ -262,7 +265,8 @@ def make_node_class():
                 data = {'source': 'live', 'ingest': self.pipeline.stats.as_dict(), 'samples_buffered': len(self.buffer),
                         'samples_seen': snap.samples_seen, 'steps': snap.global_step}
                 write_results(self.cfg.node.save_dir, snap, self.cfg.cameras, self.reference, self.prior, data,
-                              log=self.trainer.log_rows(), stage_names=[s.name for s in self.trainer.stages])
+                              log=self.trainer.log_rows(), stage_names=[s.name for s in self.trainer.stages],
+                              camera_info={n: p.intr for n, p in self.preparers.items()})
                 self.trainer.save_checkpoint()
                 response.success, response.message = True, f'results written to {self.cfg.node.save_dir}'
             except Exception as exc:

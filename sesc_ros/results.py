@@ -32,9 +32,11 @@ def _pose_entry(E: np.ndarray) -> dict:
 def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
                   prior: dict[str, np.ndarray] | None, data_used: dict,
                   ground_truth: GroundTruth | None = None, log: list[dict] | None = None,
-                  stage_names: list[str] | None = None) -> dict:
-    """Write every result file into ``out_dir``; returns the report dict."""
+                  stage_names: list[str] | None = None, camera_info: dict | None = None) -> dict:
+    """Write every result file into ``out_dir``; returns the report dict. ``camera_info``
+    (name -> ingest.decode.Intrinsics) turns SESC(I) corrections into refined full-resolution K."""
     out_dir = Path(out_dir)
+    refined = refined_intrinsics(snap.intrinsics, camera_info or {})
     out_dir.mkdir(parents=True, exist_ok=True)
     frame = {c.name: c.frame_id for c in cameras}
     ref_frame = frame[reference]
@@ -50,6 +52,12 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
             entry['prior_pose_in_ref'] = _pose_entry(P)
             entry['change_from_prior'] = {'translation_m': round(float(np.linalg.norm(E[:3, 3] - P[:3, 3])), 6),
                                           'rotation_deg': round(rotation_angle_deg(E[:3, :3], P[:3, :3]), 4)}
+        if c.name in snap.intrinsics:  # SESC(I): corrections to the CameraInfo, resolution-independent
+            entry['learned_intrinsics'] = {k: round(v, 6) for k, v in snap.intrinsics[c.name].items()}
+            if c.name in refined:
+                entry['learned_intrinsics']['K'] = [[round(float(v), 4) for v in row] for row in refined[c.name]]
+                entry['learned_intrinsics']['camera_info_K'] = [
+                    [round(float(v), 4) for v in row] for row in camera_info[c.name].K]
         if c.name != reference:
             entry['uncertainty'] = {'rotation_spread_deg': round(q.rot_spread_deg.get(c.name, float('nan')), 5),
                                     'translation_spread_m': round(q.trans_spread_m.get(c.name, float('nan')), 6),
@@ -62,7 +70,8 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
         'quality': {'loss_trend_per_window': round(q.loss_trend, 5), 'mean_speed_mps': round(q.mean_speed, 3),
                     'turning_fraction': round(q.turning_fraction, 3),
                     'rotation_change_deg_last_window': {k: round(v, 5) for k, v in q.rot_change_deg.items()},
-                    'translation_change_m_last_window': {k: round(v, 6) for k, v in q.trans_change_m.items()}},
+                    'translation_change_m_last_window': {k: round(v, 6) for k, v in q.trans_change_m.items()},
+                    'stage2_rotation_fit': q.rotation_fit},
         'data_used': data_used, 'cameras': cams,
     }
     (out_dir / 'calibration.yaml').write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
@@ -74,10 +83,61 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
         t, r = mean_errors(errs)
         report['errors_vs_ground_truth'] = {'cameras': [asdict(e) for e in errs],
                                             'mean_translation_m': t, 'mean_rotation_deg': r}
+        focal = intrinsics_errors(refined, camera_info or {}, ground_truth)
+        if focal:
+            report['intrinsics_vs_ground_truth'] = focal
     (out_dir / 'report.json').write_text(json.dumps(report, indent=2))
     if log:
         plot_convergence(out_dir / 'convergence.png', log, reference, ground_truth, stage_names or [])
     return report
+
+
+def refined_intrinsics(corrections: dict[str, dict[str, float]], camera_info: dict) -> dict[str, np.ndarray]:
+    """Full-resolution K of each camera with its SESC(I) corrections applied."""
+    out = {}
+    for name, c in corrections.items():
+        if name not in camera_info:
+            continue
+        intr = camera_info[name]
+        K = np.array(intr.K, float)
+        K[0, 0] *= c['fx_scale']
+        K[1, 1] *= c['fy_scale']
+        K[0, 2] += c['cx_shift_of_width'] * intr.width
+        K[1, 2] += c['cy_shift_of_height'] * intr.height
+        out[name] = K
+    return out
+
+
+def intrinsics_errors(refined: dict[str, np.ndarray], camera_info: dict,
+                      ground_truth: GroundTruth | None) -> dict[str, dict[str, float]]:
+    """Focal-length and principal-point errors of CameraInfo and of the refined K against ground truth."""
+    if ground_truth is None:
+        return {}
+    out = {}
+    for name, K in refined.items():
+        g = next((c for c in ground_truth.cameras if c.name == name), None)
+        if g is None or g.K is None:
+            continue
+        K0 = camera_info[name].K
+        out[name] = {'camera_info_focal_error_pct': round(float(100 * (K0[0, 0] / g.K[0, 0] - 1)), 3),
+                     'learned_focal_error_pct': round(float(100 * (K[0, 0] / g.K[0, 0] - 1)), 3),
+                     'learned_principal_point_error_px': round(float(np.linalg.norm(K[:2, 2] - g.K[:2, 2])), 3)}
+    return out
+
+
+def write_calibration_file(path: Path, extrinsics: dict[str, np.ndarray], cameras: list, reference: str) -> Path:
+    """A bare calibration.yaml (no training record), e.g. a bag's /tf_static as a prior for the node."""
+    frame = {c.name: c.frame_id for c in cameras}
+    cams = [{'name': c.name, 'frame_id': c.frame_id, 'parent_frame_id': frame[reference],
+             'pose_in_ref': _pose_entry(extrinsics[c.name]),
+             'T_cam_from_ref': [[round(float(v), 9) for v in row] for row in extrinsics[c.name]]}
+            for c in cameras if c.name in extrinsics]
+    doc = {'format': FORMAT, 'direction': DIRECTION, 'reference': reference, 'reference_frame_id': frame[reference],
+           'cameras': cams}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
+    return path
 
 
 def urdf_snippet(E: dict[str, np.ndarray], cameras: list, reference: str) -> str:

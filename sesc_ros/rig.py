@@ -1,5 +1,5 @@
 """The learnable rig: per-camera extrinsics ``E_i = T_{cam_i <- ref}`` (float64 Euler + translation).
-The reference camera has no parameters (identity). Learned intrinsics (SESC(I)) are not implemented."""
+The reference camera has no parameters (identity). Learned intrinsics (SESC(I)) live in model.SescModel."""
 
 from __future__ import annotations
 

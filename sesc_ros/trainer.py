@@ -19,7 +19,7 @@ from torch import Tensor
 from .config import Config, resolve_data_path
 from .curriculum import Stage, build_curriculum
 from .geometry import make_transform
-from .losses.pose_consistency import eliminate_translation, pose_consistency_loss
+from .losses.pose_consistency import eliminate_translation, pose_consistency_loss, rotation_fit
 from .model import SescModel
 from .networks import select_device
 from .rig import LearnableRig
@@ -29,6 +29,8 @@ from .transforms import rotation_angle_deg
 TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
 MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
 MAX_LOG_ROWS = 20_000
+MIN_EGO_ROTATION_DEG = 0.1  # stage-2 guard: below this RMS ego-rotation per frame, judge directions only
+MAX_DIRECTION_RES_DEG = 20.0  # stage-2 guard: direction-of-travel residual that no rigid rig leaves
 POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
 
 
@@ -45,6 +47,7 @@ class Quality:
     turning_fraction: float = 0.0  # share of samples with |yaw rate| > TURNING_YAW_RATE
     converged: bool = False
     reason: str = 'not started'
+    rotation_fit: dict[str, dict] = field(default_factory=dict)  # stage 2's guard verdict per camera
 
 
 @dataclass
@@ -60,6 +63,7 @@ class Snapshot:
     step_time_s: float = 0.0
     samples_seen: int = 0
     error: str | None = None
+    intrinsics: dict[str, dict[str, float]] = field(default_factory=dict)  # SESC(I) corrections, when learned
 
 
 class Trainer:
@@ -83,6 +87,8 @@ class Trainer:
         self.optimizer: torch.optim.Optimizer | None = None
         self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
         self._motion: Tensor | None = None
+        self._fit_start: Tensor | None = None  # rig rotations when stage 2 began (the guard's fallback)
+        self.rotation_fit: dict[str, dict] = {}  # the stage-2 guard's verdict per camera
         self.history: collections.deque = collections.deque(maxlen=cfg.train.window + 1)
         self.loss_history: collections.deque = collections.deque(maxlen=cfg.train.window)
         self.motion_history: collections.deque = collections.deque(maxlen=cfg.train.window)
@@ -109,7 +115,11 @@ class Trainer:
             for p in module.parameters():
                 p.requires_grad_(train)
         m.pose_bias.requires_grad_(stage.train_pose)
+        learn_K = self.cfg.train.learn_intrinsics and not stage.full_batch_motion  # SESC(I): every stage but 2
+        m.intrinsics_delta.requires_grad_(learn_K)
         rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
+        if stage.full_batch_motion and self._fit_start is None:
+            self._fit_start = m.rig.euler.detach().clone()
         for p in m.rig.parameters():
             p.requires_grad_(stage.train_extrinsics and any(p is q for q in rig_params))
         s = stage.settings
@@ -121,6 +131,8 @@ class Trainer:
             groups.append({'params': [m.pose_bias], 'lr': s.lr_nets * POSE_BIAS_LR_FACTOR})
         if stage.train_extrinsics:
             groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
+        if learn_K:
+            groups.append({'params': [m.intrinsics_delta], 'lr': self.cfg.train.lr_intrinsics})
         self.optimizer = (torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups))
         self.scheduler = None
         if stage.schedule == 'cosine':
@@ -152,7 +164,30 @@ class Trainer:
         tc = self.cfg.train
         return pose_consistency_loss(make_transform(R, t), P, ref, tc.pose_rot_weight, tc.pose_trans_weight)
 
+    def _guard_rotation_fit(self) -> None:
+        """End of stage 2: a camera whose fitted rotation does not explain its ego-motion keeps its
+        starting rotation. The fit always lowers the loss, even on a pose net's noise (seen: 0 ->
+        18.7 deg on a stereo rig after 5 stage-1 steps); a rigid rig explains good ego-motion to a
+        small fraction of the ego-rotation, and its direction of travel to a few degrees."""
+        rig, max_ratio = self.model.rig, self.cfg.train.rotation_fit_max_ratio
+        with torch.no_grad():
+            rot_res, dir_res, magnitude = rotation_fit(rig.rotations(), self._motion_cache(), self.model.ref_index)
+            judge_rotation = math.degrees(float(magnitude)) >= MIN_EGO_ROTATION_DEG  # else straight: direction only
+            for i, name in enumerate(rig.others):
+                k = rig.names.index(name)
+                ratio = float(rot_res[k] / magnitude.clamp_min(1e-12))
+                bad = (judge_rotation and ratio > max_ratio) or math.degrees(float(dir_res[k])) > MAX_DIRECTION_RES_DEG
+                kept = bool(max_ratio > 0 and bad and self._fit_start is not None)
+                if kept:
+                    rig.euler[i] = self._fit_start[i]
+                self.rotation_fit[name] = {'rotation_residual_deg': round(math.degrees(float(rot_res[k])), 4),
+                                           'rotation_residual_ratio': round(ratio, 4),
+                                           'direction_residual_deg': round(math.degrees(float(dir_res[k])), 3),
+                                           'kept_start': kept}
+
     def _advance(self) -> None:
+        if self.stage.full_batch_motion:
+            self._guard_rotation_fit()
         # Stage 2 keeps the rig's translations: the least-squares translations it optimises against
         # amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the rotations.
         self._motion = None
@@ -278,6 +313,7 @@ class Trainer:
             m = np.asarray(self.motion_history)
             q.mean_speed = float(np.abs(m[:, 0]).mean())
             q.turning_fraction = float((np.abs(m[:, 1]) > TURNING_YAW_RATE).mean())
+        q.rotation_fit = {n: dict(v) for n, v in self.rotation_fit.items()}
         q.converged, q.reason = self._convergence_verdict(q)
         return q
 
@@ -298,9 +334,15 @@ class Trainer:
         return True, 'curriculum complete, parameters stable, motion sufficiently exciting'
 
     def _make_snapshot(self, losses: dict[str, float], dt: float) -> Snapshot:
+        intrinsics = {}
+        if self.cfg.train.learn_intrinsics:
+            d = self.model.intrinsics_delta.detach().cpu().double().numpy()
+            intrinsics = {n: {'fx_scale': float(np.exp(d[i, 0])), 'fy_scale': float(np.exp(d[i, 1])),
+                              'cx_shift_of_width': float(d[i, 2]), 'cy_shift_of_height': float(d[i, 3])}
+                          for i, n in enumerate(self.rig.names)}
         return Snapshot(self.stage.name if not self.finished else 'done', self.stage_index, self.stage_step,
                         self.global_step, self.finished, self.rig.as_numpy(), dict(losses), self.quality(),
-                        dt, self.samples_seen)
+                        dt, self.samples_seen, intrinsics=intrinsics)
 
     def log_rows(self) -> list[dict]:
         """A copy of the per-step log, safe while the trainer thread runs."""
@@ -323,6 +365,8 @@ class Trainer:
             'history': [torch.from_numpy(np.stack([h[n] for n in self.rig.names])) for h in self.history],
             'loss_history': torch.tensor(list(self.loss_history), dtype=torch.float64),
             'motion_history': torch.tensor(list(self.motion_history), dtype=torch.float64).reshape(-1, 2),
+            'fit_start': self._fit_start if self._fit_start is not None else torch.zeros(0),
+            'rotation_fit': self.rotation_fit,
         }
 
     def save_checkpoint(self, path: str | Path | None = None) -> Path | None:
@@ -360,6 +404,9 @@ class Trainer:
         self.loss_history.extend(state['loss_history'].tolist())
         self.motion_history.clear()
         self.motion_history.extend(tuple(r) for r in state['motion_history'].tolist())
+        self.rotation_fit = dict(state.get('rotation_fit', {}))
+        fit_start = state.get('fit_start')
+        self._fit_start = fit_start.to(self.device) if fit_start is not None and fit_start.numel() else None
         with self._lock:
             self._snapshot = self._make_snapshot({}, 0.0)
 

@@ -58,3 +58,31 @@ def test_spatial_loss_with_true_depth_recovers_translation(stereo_scene):
         opt.step()
     err = np.linalg.norm(model.rig.as_numpy()['right'][:3, 3] - gt['right'][:3, 3])
     assert err < 0.03, err
+
+
+def test_learned_intrinsics_recover_a_wrong_focal_length(stereo_scene):
+    """SESC(I): CameraInfo focal lengths 6% too long; with true depth and ego-motion, the temporal and
+    spatial photometric terms pull the learned corrections back to the true focal lengths."""
+    torch.manual_seed(0)
+    rig, samples, depth, motion = stereo_scene
+    cams = [{'name': 'left', 'neighbors': ['right']}, {'name': 'right', 'neighbors': ['left']}]
+    cfg = config_from_dict({'cameras': cams, 'model': {'height': 64, 'width': 192, 'scales': 1},
+                            'train': {'learn_intrinsics': True}})
+    wrong = [Sample(s.images, s.K * np.array([[1.06], [1.06], [1.0]]), s.dist, s.stamp_ns, s.speed, s.yaw_rate)
+             for s in samples]
+    model = SescModel(cfg, LearnableRig(['left', 'right'], 'left', prior=rig.extrinsics()))
+    batch = collate(wrong, torch.device('cpu'))
+    out = Forward([torch.from_numpy(depth)], torch.from_numpy(motion).float())
+    true_fx = samples[0].K[:, 0, 0]
+    before = model.intrinsics(batch.K)[0, :, 0, 0].detach().numpy()
+    assert np.allclose(before / true_fx, 1.06)  # zero corrections: exactly the CameraInfo
+    opt = torch.optim.Adam([model.intrinsics_delta], lr=3e-3)
+    for _ in range(60):
+        terms = model.losses(batch, out, frozenset({'temporal', 'spatial'}))
+        opt.zero_grad()
+        (terms['temporal'] + terms['spatial']).backward()
+        opt.step()
+    fx = model.intrinsics(batch.K)[0, :, 0, 0].detach().numpy()
+    assert np.all(np.abs(fx / true_fx - 1) < 0.015), fx / true_fx
+    cfg.train.learn_intrinsics = False  # off: the corrections are ignored, the CameraInfo is used as is
+    assert torch.equal(model.intrinsics(batch.K), batch.K)

@@ -105,6 +105,41 @@ def test_stage2_recovers_rotations_from_exact_motion(tiny_config):
     for n in names[1:]:
         R_err = math.degrees(geodesic_angle(torch.from_numpy(est[n][:3, :3]), torch.from_numpy(gt[n][:3, :3])))
         assert R_err < 0.1, (n, R_err)
+    # the guard accepts a fit that explains the ego-motion
+    assert not any(v['kept_start'] for v in trainer.rotation_fit.values()), trainer.rotation_fit
+    assert max(v['rotation_residual_ratio'] for v in trainer.rotation_fit.values()) < 0.01
+
+
+def test_stage2_keeps_the_start_when_ego_motion_fits_no_rigid_rig(tiny_config):
+    """Ego-motion from an untrained pose net is noise: the fitted rotations would still lower the
+    loss, but the residual stays of the order of the ego-rotation, so every camera keeps its start."""
+    rig = ddad6()
+    names = [c.name for c in rig.cameras]
+    cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end']})
+    trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
+    P = _exact_motion(rig, seconds=16.0, n=48)
+    gen = torch.Generator().manual_seed(0)
+    noisy = torch.from_numpy(P.copy())
+    for i in range(1, len(names)):  # every camera but the reference: random ego-motion of the same size
+        axis = torch.randn(P.shape[0], P.shape[2], 3, generator=gen, dtype=torch.float64) * 0.05
+        noisy[:, i, :, :3, :3] = euler_to_matrix(axis)
+        noisy[:, i, :, :3, 3] = torch.randn(P.shape[0], P.shape[2], 3, generator=gen, dtype=torch.float64)
+    trainer._motion = noisy
+    start = trainer.rig.as_numpy()
+    trainer.run()
+    fit = trainer.rotation_fit
+    assert all(fit[n]['kept_start'] for n in names[1:]), fit
+    for n in names[1:]:
+        assert np.allclose(trainer.rig.as_numpy()[n][:3, :3], start[n][:3, :3], atol=1e-12)
+    # switched off, the same noise moves the rig away from the (true) start
+    cfg.train.rotation_fit_max_ratio = 0.0
+    trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
+    trainer._motion = noisy
+    trainer.run()
+    moved = [math.degrees(geodesic_angle(torch.from_numpy(trainer.rig.as_numpy()[n][:3, :3]),
+                                         torch.from_numpy(start[n][:3, :3]))) for n in names[1:]]
+    assert max(moved) > 1.0, moved
 
 
 def test_inverse_transform():

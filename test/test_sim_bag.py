@@ -87,6 +87,26 @@ def test_compressed_bag_decodes_close_to_render(tmp_path):
     assert img.shape == (32, 64, 3) and msg.format == 'jpeg'
 
 
+def test_focal_error_changes_camera_info_only(raw_bag, tmp_path):
+    """--focal-error: CameraInfo claims other focal lengths; images and ground truth keep the true K."""
+    cfg, path = raw_bag
+    wrong = simulate(SimConfig(**{**cfg.__dict__, 'focal_error': 0.05}), tmp_path / 'f', progress=False)
+    gt = read_ground_truth(wrong / 'ground_truth.yaml')
+    first = {}
+    for bag in (path, wrong):
+        with AnyReader([bag], default_typestore=TS) as reader:
+            for c in reader.connections:
+                if c.topic == '/cameras/left/camera_info' or c.topic == '/cameras/left/image_raw':
+                    raw = next(r for _, _, r in reader.messages([c]))
+                    first[bag, c.topic] = reader.deserialize(raw, c.msgtype)
+    K = np.asarray(first[wrong, '/cameras/left/camera_info'].k).reshape(3, 3)
+    ratio = K[0, 0] / gt.camera('left').K[0, 0]
+    assert 0.95 <= ratio <= 1.05 and abs(ratio - 1) > 1e-4
+    assert K[1, 1] / gt.camera('left').K[1, 1] == pytest.approx(ratio)
+    assert np.allclose(np.asarray(first[path, '/cameras/left/camera_info'].k).reshape(3, 3), gt.camera('left').K)
+    assert np.array_equal(first[wrong, '/cameras/left/image_raw'].data, first[path, '/cameras/left/image_raw'].data)
+
+
 @pytest.mark.parametrize(('args', 'field'), [
     (['--preset', 'nope'], 'preset'),
     (['--seconds', '-1'], 'seconds'),

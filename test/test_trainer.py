@@ -44,6 +44,19 @@ def test_frozen_modules_change_no_parameter_and_no_batchnorm_statistic(tiny_conf
     assert all(torch.equal(before[k], after[k]) for k in before if k.startswith('depth_net'))
     assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith('pose_net'))
     assert any('running_mean' in k for k in before)
+    assert torch.equal(after['intrinsics_delta'], torch.zeros(3, 4))  # SESC(I) off: CameraInfo as is
+
+
+def test_learned_intrinsics_train_in_every_stage_but_rotation(tiny_config):
+    tr = _trainer(tiny_config, learn_intrinsics=True)
+    seen = [_state(tr)['intrinsics_delta']]
+    while not tr.finished:
+        stage = tr.stage.name
+        tr.step()
+        seen.append(_state(tr)['intrinsics_delta'])
+        assert torch.equal(seen[-1], seen[-2]) == (stage == 'rotation'), stage
+    assert set(tr.snapshot().intrinsics) == {'front', 'left', 'back'}
+    assert tr.snapshot().intrinsics['left']['fx_scale'] != 1.0
 
 
 def test_resumed_run_matches_uninterrupted(tiny_config, tmp_path):

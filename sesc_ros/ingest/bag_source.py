@@ -19,6 +19,7 @@ from ..transforms import matrix_from_quaternion, transform
 from .decode import (
     DecodeError,
     ImagePreparer,
+    Intrinsics,
     decode_camera_info,
     decode_velocity,
     stamp_ns,
@@ -116,6 +117,7 @@ class BagCameras:
     reference: str
     T_base_cam: dict[str, np.ndarray] = field(default_factory=dict)  # from /tf_static, when present
     base_frame: str = ''
+    camera_info: dict[str, Intrinsics] = field(default_factory=dict)  # filled by replay()
 
     def prior_extrinsics(self) -> dict[str, np.ndarray] | None:
         if len(self.T_base_cam) != len(self.cameras):
@@ -216,7 +218,8 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
         info = _first_message(reader, c.info_topic)
         if info is not None:
             try:
-                preparers[c.name] = ImagePreparer(decode_camera_info(info), cfg.model.width, cfg.model.height)
+                cams.camera_info[c.name] = decode_camera_info(info)
+                preparers[c.name] = ImagePreparer(cams.camera_info[c.name], cfg.model.width, cfg.model.height)
             except DecodeError as exc:
                 raise BagError(f'cameras.{c.name}.info_topic: {exc}') from None
             pipeline.set_intrinsics(c.name, preparers[c.name].K)
@@ -241,7 +244,7 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
                     pipeline.add_velocity(stamp_ns(msg), v, w)
                 elif kind == 'info':
                     if name not in preparers:
-                        intr = decode_camera_info(msg)
+                        intr = cams.camera_info[name] = decode_camera_info(msg)
                         preparers[name] = ImagePreparer(intr, cfg.model.width, cfg.model.height)
                         pipeline.set_intrinsics(name, preparers[name].K)
                 else:

@@ -33,6 +33,29 @@ def pose_consistency_loss(E: Tensor, P: Tensor, ref_index: int, rot_weight: floa
     return loss, {'pc_rot': rot_term.detach(), 'pc_trans': trans_term.detach()}
 
 
+def rotation_fit(R_E: Tensor, P: Tensor, ref_index: int) -> tuple[Tensor, Tensor, Tensor]:
+    """How well rotations ``R_E`` (N, 3, 3) explain the ego-motion P (B, N, K, 4, 4).
+
+    Returns per camera (N,) the RMS angle [rad] by which its ego-rotation expressed in the
+    reference frame (``R_E^T R_P R_E``) misses the reference camera's, the RMS angle [rad] between
+    its direction of travel and the reference's rotated into it (``R_E t_ref``; lever arms are
+    negligible at one frame's rotation), and () the RMS ego-rotation of the reference: the scale
+    the first residual is judged against. A rigid rig explains good ego-motion to a small
+    fraction of it; noise cannot be explained at all.
+    """
+    P = P.double()
+    RP, tP = P[..., :3, :3], P[..., :3, 3]
+    R = R_E[None, :, None].double()
+    C = R.transpose(-1, -2) @ RP @ R                                   # (B, N, K, 3, 3)
+    rot_res = geodesic_angle(C, C[:, ref_index:ref_index + 1].expand_as(C)).pow(2).mean((0, 2)).sqrt()
+    t_ref = (R @ tP[:, ref_index:ref_index + 1, ..., None])[..., 0]    # (B, N, K, 3)
+    cos = torch.nn.functional.cosine_similarity(tP, t_ref, dim=-1, eps=1e-9)
+    dir_res = torch.arccos(cos.clamp(-1.0, 1.0)).pow(2).mean((0, 2)).sqrt()
+    eye = torch.eye(3, dtype=RP.dtype, device=RP.device).expand_as(RP[:, ref_index])
+    magnitude = geodesic_angle(RP[:, ref_index], eye).pow(2).mean().sqrt()
+    return rot_res, dir_res, magnitude
+
+
 # Ridge weight (sigma_motion / sigma_prior)^2: ~2 cm per-frame translation noise of the ego-motion
 # against a 0.5 m prior on how far a camera's translation may move from its initial value.
 TRANSLATION_PRIOR_WEIGHT = (0.02 / 0.5) ** 2

@@ -44,6 +44,8 @@ class SimConfig:
     speed_bias: float = 0.0         # m/s
     prior_noise_deg: float = 0.0    # perturbation of the /tf_static nominal rig
     prior_noise_m: float = 0.0
+    focal_error: float = 0.0        # CameraInfo focal lengths off by a factor in [1-x, 1+x] per camera
+                                    # (ground_truth.yaml keeps the true K): a case for SESC(I)
     parked_cars: bool = True
     depth: bool = False             # also save ground-truth depth maps
     workers: int = 0                # render processes (0: one per core, at most 2)
@@ -58,6 +60,7 @@ class SimConfig:
             (0 <= self.noise_std < 0.5, f'noise_std: must be in [0, 0.5), got {self.noise_std}'),
             (0 <= self.gain_spread < 0.9, f'gain_spread: must be in [0, 0.9), got {self.gain_spread}'),
             (self.stamp_jitter_ms >= 0, f'stamp_jitter_ms: must be >= 0, got {self.stamp_jitter_ms}'),
+            (0 <= self.focal_error < 0.5, f'focal_error: must be in [0, 0.5), got {self.focal_error}'),
             (self.storage in ('mcap', 'sqlite3'), f'storage: must be mcap or sqlite3, got {self.storage!r}'),
         ]
         for ok, msg in checks:
@@ -126,6 +129,12 @@ def simulate(cfg: SimConfig, out: Path, progress: bool = True, overwrite: bool =
         tf_conn = writer.add_connection('/tf_static', 'tf2_msgs/msg/TFMessage', typestore=ts,
                                         offered_qos_profiles=[bm.LATCHED_QOS])
 
+        focal_rng = np.random.default_rng(cfg.seed + 303)
+        reported_K = {}
+        for cam in rig.cameras:  # what CameraInfo claims; the true K renders the images
+            K = cam.K.copy()
+            K[:2, :2] *= 1.0 + focal_rng.uniform(-cfg.focal_error, cfg.focal_error)
+            reported_K[cam.name] = K
         prior_rng = np.random.default_rng(cfg.seed + 202)
         nominal = []
         for cam in rig.cameras:
@@ -160,7 +169,7 @@ def simulate(cfg: SimConfig, out: Path, progress: bool = True, overwrite: bool =
                 for cam, (rgb, depth), t in zip(rig.cameras, rendered, cam_times[i], strict=True):
                     stamp = START_NS + int(round(t * 1e9))
                     img_conn, info_conn = conns[cam.name]
-                    info = bm.camera_info_msg(cam.K, cam.width, cam.height, stamp, cam.frame_id)
+                    info = bm.camera_info_msg(reported_K[cam.name], cam.width, cam.height, stamp, cam.frame_id)
                     writer.write(info_conn, stamp, ts.serialize_cdr(info, 'sensor_msgs/msg/CameraInfo'))
                     if cfg.compressed:
                         msg = bm.compressed_image_msg(rgb, stamp, cam.frame_id, quality=cfg.jpeg_quality)
