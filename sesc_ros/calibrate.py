@@ -15,6 +15,7 @@ from .evaluation import extrinsic_errors, format_table, mean_errors
 from .groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
+from .progress import progress_bar
 from .results import load_prior, write_results
 from .sample import Sample
 from .trainer import Snapshot, Trainer
@@ -35,7 +36,7 @@ def ingest_bag(bag: str | Path, cfg: Config, progress: bool = True) -> IngestedB
     samples: list[Sample] = []
     with open_bag(bag) as reader:
         cams = resolve_cameras(reader, cfg)
-        bar = tqdm(desc=f'ingest {Path(bag).name}', unit='msg', disable=not progress, file=sys.stderr)
+        bar = progress_bar(progress, desc=f'ingest {Path(bag).name}', unit='msg')
 
         def tick(done: int, total: int) -> None:
             bar.total = total
@@ -86,9 +87,9 @@ def _error_postfix(snap: Snapshot, gt: GroundTruth | None, reference: str) -> di
 
 def describe_rotation_fit(fit: dict[str, dict]) -> str:
     """Stage 2's guard, one line per camera."""
-    lines = ['stage 2 fit (residual vs reference ego-rotation; direction of travel):']
+    lines = ['stage 2 check of the ego-motion (rotation residual vs reference ego-rotation; direction of travel):']
     for name, v in fit.items():
-        verdict = 'KEPT START (ego-motion fits no rigid rig)' if v['kept_start'] else 'accepted'
+        verdict = f'KEPT START: {v["reason"]}' if v['kept_start'] else 'accepted'
         lines.append(f'  {name:<14} rotation {v["rotation_residual_deg"]:.3f} deg ({v["rotation_residual_ratio"]:.2f}x)'
                      f'  direction {v["direction_residual_deg"]:.2f} deg  {verdict}')
     return '\n'.join(lines)
@@ -133,8 +134,7 @@ def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: s
     if gt is not None:
         print(format_table(extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), ing.cfg.reference_name),
                            'start (prior)' if prior else 'start (zero / backward init)'), file=sys.stderr)
-    bar = tqdm(total=total, initial=trainer.global_step, desc='calibrate', unit='step', disable=not progress,
-               file=sys.stderr)
+    bar = progress_bar(progress, total=total, initial=trainer.global_step, desc='calibrate', unit='step')
     t0 = time.perf_counter()
     interrupted = False
     current = trainer.snapshot().stage_index
@@ -211,8 +211,7 @@ def pretrain(bags: list[str], cfg: Config, out: str | Path, steps: int, progress
     if state.exists():
         trainer.load_checkpoint(state)
         print(f'resumed pretraining at step {trainer.global_step}', file=sys.stderr)
-    bar = tqdm(total=steps, initial=trainer.global_step, desc='pretrain (stage 1)', unit='step',
-               disable=not progress, file=sys.stderr)
+    bar = progress_bar(progress, total=steps, initial=trainer.global_step, desc='pretrain (stage 1)', unit='step')
     try:
         while not trainer.finished:
             losses = trainer.step()

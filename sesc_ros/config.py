@@ -90,8 +90,8 @@ class TrainConfig:
     use_extrinsics: bool = True            # false: SESC-dagger ablation (no spatial / pose-consistency terms)
     learn_intrinsics: bool = False         # SESC(I): refine each camera's fx, fy, cx, cy (every stage but 2)
     lr_intrinsics: float = 1e-3            # Adam rate on (log fx, log fy, cx / W, cy / H) corrections
-    rotation_fit_max_ratio: float = 0.5    # stage 2 keeps a camera's starting rotation when its fitted ego-motion
-                                           # residual exceeds this share of the ego-rotation (0: never)
+    stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
+                                           # cannot determine them (see Trainer._guard_rotation_fit)
 
 
 @dataclass

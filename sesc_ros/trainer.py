@@ -29,7 +29,8 @@ from .transforms import rotation_angle_deg
 TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
 MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
 MAX_LOG_ROWS = 20_000
-MIN_EGO_ROTATION_DEG = 0.1  # stage-2 guard: below this RMS ego-rotation per frame, judge directions only
+MIN_EGO_ROTATION_DEG = 0.1  # stage-2 guard: RMS ego-rotation per frame below which roll is undetermined
+BLIND_POSE_NET_RATIO = 0.5  # stage-2 guard: pose-net ego-rotation below this share of the odometry's yaw
 MAX_DIRECTION_RES_DEG = 20.0  # stage-2 guard: direction-of-travel residual that no rigid rig leaves
 POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
 
@@ -88,6 +89,7 @@ class Trainer:
         self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
         self._motion: Tensor | None = None
         self._fit_start: Tensor | None = None  # rig rotations when stage 2 began (the guard's fallback)
+        self._expected_rotation_deg: float | None = None  # odometry's RMS rotation per frame (stage 2 samples)
         self.rotation_fit: dict[str, dict] = {}  # the stage-2 guard's verdict per camera
         self.history: collections.deque = collections.deque(maxlen=cfg.train.window + 1)
         self.loss_history: collections.deque = collections.deque(maxlen=cfg.train.window)
@@ -149,11 +151,17 @@ class Trainer:
             chunks = []
             self.model.pose_net.eval()
             with torch.no_grad():
+                expected = []
                 for a in range(0, len(idx), 8):
                     samples = [self.source[int(i)] for i in idx[a:a + 8]]
                     chunks.append(self.model.predict_poses(collate(samples, self.device)).double())
                     self.motion_history.extend((s.speed, s.yaw_rate) for s in samples)
+                    # the odometry's rotation per frame: |yaw rate| x the frame interval (distance / speed)
+                    ref = self.model.ref_index
+                    expected += [abs(s.yaw_rate) * float(np.mean(s.dist[ref])) / max(abs(s.speed), 1e-3)
+                                 for s in samples]
             self._motion = torch.cat(chunks)
+            self._expected_rotation_deg = math.degrees(float(np.sqrt(np.mean(np.square(expected)))))
         return self._motion
 
     def _motion_loss(self) -> tuple[Tensor, dict[str, Tensor]]:
@@ -165,25 +173,42 @@ class Trainer:
         return pose_consistency_loss(make_transform(R, t), P, ref, tc.pose_rot_weight, tc.pose_trans_weight)
 
     def _guard_rotation_fit(self) -> None:
-        """End of stage 2: a camera whose fitted rotation does not explain its ego-motion keeps its
-        starting rotation. The fit always lowers the loss, even on a pose net's noise (seen: 0 ->
-        18.7 deg on a stereo rig after 5 stage-1 steps); a rigid rig explains good ego-motion to a
-        small fraction of the ego-rotation, and its direction of travel to a few degrees."""
-        rig, max_ratio = self.model.rig, self.cfg.train.rotation_fit_max_ratio
+        """End of stage 2: keep the starting rotations where the ego-motion cannot determine them.
+
+        The fit always lowers the loss, even on an untrained pose net (seen: a stereo rig went
+        1.8 -> 14.6 deg after 5 stage-1 steps; its ego-motion barely rotates, so roll about the
+        direction of travel is free). All cameras keep their start when the reference's
+        ego-rotation is far below the odometry's yaw (the net is blind to turning) or below
+        MIN_EGO_ROTATION_DEG per frame (nothing determines roll); a camera keeps its start when
+        its direction of travel misses the reference's by more than any rigid rig allows.
+        """
+        rig = self.model.rig
         with torch.no_grad():
             rot_res, dir_res, magnitude = rotation_fit(rig.rotations(), self._motion_cache(), self.model.ref_index)
-            judge_rotation = math.degrees(float(magnitude)) >= MIN_EGO_ROTATION_DEG  # else straight: direction only
-            for i, name in enumerate(rig.others):
-                k = rig.names.index(name)
-                ratio = float(rot_res[k] / magnitude.clamp_min(1e-12))
-                bad = (judge_rotation and ratio > max_ratio) or math.degrees(float(dir_res[k])) > MAX_DIRECTION_RES_DEG
-                kept = bool(max_ratio > 0 and bad and self._fit_start is not None)
-                if kept:
+        seen = math.degrees(float(magnitude))
+        expected = self._expected_rotation_deg
+        if expected is not None and expected >= MIN_EGO_ROTATION_DEG and seen < BLIND_POSE_NET_RATIO * expected:
+            rig_reason = f'pose net sees {seen:.3f} deg/frame of rotation, odometry {expected:.3f}: not trained enough'
+        elif seen < MIN_EGO_ROTATION_DEG:
+            rig_reason = f'{seen:.3f} deg/frame of ego-rotation: too little turning to determine roll'
+        else:
+            rig_reason = ''
+        for i, name in enumerate(rig.others):
+            k = rig.names.index(name)
+            direction = math.degrees(float(dir_res[k]))
+            reason = rig_reason or (f'direction of travel {direction:.1f} deg off: fits no rigid rig'
+                                    if direction > MAX_DIRECTION_RES_DEG else '')
+            kept = bool(self.cfg.train.stage2_guard and reason and self._fit_start is not None)
+            if kept:
+                with torch.no_grad():
                     rig.euler[i] = self._fit_start[i]
-                self.rotation_fit[name] = {'rotation_residual_deg': round(math.degrees(float(rot_res[k])), 4),
-                                           'rotation_residual_ratio': round(ratio, 4),
-                                           'direction_residual_deg': round(math.degrees(float(dir_res[k])), 3),
-                                           'kept_start': kept}
+            self.rotation_fit[name] = {'rotation_residual_deg': round(math.degrees(float(rot_res[k])), 4),
+                                       'rotation_residual_ratio': round(float(rot_res[k] / magnitude.clamp_min(1e-12)),
+                                                                        4),
+                                       'direction_residual_deg': round(direction, 3),
+                                       'ego_rotation_deg': round(seen, 4),
+                                       'odometry_rotation_deg': round(expected, 4) if expected is not None else None,
+                                       'kept_start': kept, 'reason': reason or 'ego-motion consistent'}
 
     def _advance(self) -> None:
         if self.stage.full_batch_motion:

@@ -111,8 +111,8 @@ def test_stage2_recovers_rotations_from_exact_motion(tiny_config):
 
 
 def test_stage2_keeps_the_start_when_ego_motion_fits_no_rigid_rig(tiny_config):
-    """Ego-motion from an untrained pose net is noise: the fitted rotations would still lower the
-    loss, but the residual stays of the order of the ego-rotation, so every camera keeps its start."""
+    """Ego-motion that is noise: the fitted rotations would still lower the loss, but the directions
+    of travel cannot be brought together by any rigid rig, so every camera keeps its start."""
     rig = ddad6()
     names = [c.name for c in rig.cameras]
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
@@ -133,13 +133,33 @@ def test_stage2_keeps_the_start_when_ego_motion_fits_no_rigid_rig(tiny_config):
     for n in names[1:]:
         assert np.allclose(trainer.rig.as_numpy()[n][:3, :3], start[n][:3, :3], atol=1e-12)
     # switched off, the same noise moves the rig away from the (true) start
-    cfg.train.rotation_fit_max_ratio = 0.0
+    cfg.train.stage2_guard = False
     trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
     trainer._motion = noisy
     trainer.run()
     moved = [math.degrees(geodesic_angle(torch.from_numpy(trainer.rig.as_numpy()[n][:3, :3]),
                                          torch.from_numpy(start[n][:3, :3]))) for n in names[1:]]
     assert max(moved) > 1.0, moved
+
+
+def test_stage2_keeps_the_start_when_the_pose_net_is_blind_to_turning(tiny_config):
+    """An untrained pose net predicts almost no rotation while the odometry reports turns: roll about
+    the direction of travel is then free, and stage 2 must not move the rig."""
+    rig = ddad6()
+    names = [c.name for c in rig.cameras]
+    cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end']})
+    P = _exact_motion(rig, seconds=16.0, n=48)
+    seen = math.degrees(float(torch.from_numpy(P[:, 0, :, :3, :3]).diagonal(dim1=-2, dim2=-1).sum(-1)
+                              .sub(1).div(2).clamp(-1, 1).acos().pow(2).mean().sqrt()))
+    for odometry_deg, kept in ((seen, False), (4 * seen, True)):
+        trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
+        trainer._motion = torch.from_numpy(P.copy())
+        trainer._expected_rotation_deg = odometry_deg
+        trainer.run()
+        fit = trainer.rotation_fit
+        assert all(fit[n]['kept_start'] == kept for n in names[1:]), fit
+        assert ('not trained enough' in fit['back']['reason']) == kept
 
 
 def test_inverse_transform():

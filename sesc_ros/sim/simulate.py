@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
-from tqdm import tqdm
 
 from .. import bag_messages as bm
 from ..groundtruth import GroundTruth, GroundTruthCamera, write_ground_truth
+from ..progress import progress_bar
 from ..transforms import small_perturbation
 from .render import Renderer
 from .rigs import SimRig, load_rig
@@ -155,8 +155,7 @@ def simulate(cfg: SimConfig, out: Path, progress: bool = True, overwrite: bool =
         depth_maps: dict[str, list[np.ndarray]] = {c.name: [] for c in rig.cameras}
         workers = cfg.workers or min(2, os.cpu_count() or 1)
         jobs = [(i, cam_times[i], gains) for i in range(n_frames)]
-        bar = tqdm(total=n_frames, desc=f'render {rig.name} x{len(rig.cameras)}', unit='frame',
-                   disable=not progress)
+        bar = progress_bar(progress, total=n_frames, desc=f'render {rig.name} x{len(rig.cameras)}', unit='frame')
         if workers > 1:
             pool = ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(cfg,))
             frames = pool.map(_render_frame, jobs, chunksize=2)
