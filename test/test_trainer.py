@@ -24,7 +24,7 @@ def _state(trainer):
 
 
 def test_frozen_modules_change_no_parameter_and_no_batchnorm_statistic(tiny_config):
-    tr = _trainer(tiny_config)
+    tr = _trainer(tiny_config, stage2_guard=False)  # untrained nets: the guard would undo stage 2
     for _ in range(3):
         tr.step()  # stage 1 trains the networks
     assert tr.stage.name == 'rotation'
