@@ -76,8 +76,8 @@ def test_learned_intrinsics_recover_a_wrong_focal_length(stereo_scene):
     true_fx = samples[0].K[:, 0, 0]
     before = model.intrinsics(batch.K)[0, :, 0, 0].detach().numpy()
     assert np.allclose(before / true_fx, 1.06)  # zero corrections: exactly the CameraInfo
-    opt = torch.optim.Adam([model.intrinsics_delta], lr=3e-3)
-    for _ in range(60):
+    opt = torch.optim.Adam([model.intrinsics_delta], lr=5e-3)
+    for _ in range(40):
         terms = model.losses(batch, out, frozenset({'temporal', 'spatial'}))
         opt.zero_grad()
         (terms['temporal'] + terms['spatial']).backward()

@@ -116,7 +116,8 @@ def test_stage2_keeps_the_start_when_ego_motion_fits_no_rigid_rig(tiny_config):
     rig = ddad6()
     names = [c.name for c in rig.cameras]
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
-                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end']})
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end'],
+                       'stages': {'rotation': {'steps': 150}}})  # the verdict, not convergence
     trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
     P = _exact_motion(rig, seconds=16.0, n=48)
     gen = torch.Generator().manual_seed(0)
@@ -148,7 +149,8 @@ def test_stage2_keeps_the_start_when_the_pose_net_is_blind_to_turning(tiny_confi
     rig = ddad6()
     names = [c.name for c in rig.cameras]
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
-                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end']})
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end'],
+                       'stages': {'rotation': {'steps': 150}}})  # the verdict, not convergence
     P = _exact_motion(rig, seconds=16.0, n=48)
     seen = math.degrees(float(torch.from_numpy(P[:, 0, :, :3, :3]).diagonal(dim1=-2, dim2=-1).sum(-1)
                               .sub(1).div(2).clamp(-1, 1).acos().pow(2).mean().sqrt()))
