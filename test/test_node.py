@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, CompressedImage
 from std_srvs.srv import Trigger
 
@@ -175,7 +177,8 @@ def test_node_end_to_end(stop_bag, tmp_path):
 
 def test_node_starts_from_a_saved_calibration(stop_bag, tmp_path):
     """ingest.prior_file: a calibration saved against another reference camera is re-expressed in the
-    node's reference, published latched before any training, and a missing file is a clear error."""
+    node's reference, published latched before any training, and a missing file is a clear error.
+    With use_sim_time the publications follow /clock (a bag played with --clock)."""
     gt = read_ground_truth(stop_bag / 'ground_truth.yaml').extrinsics()  # T_cam_from_left
     to_left = np.linalg.inv(gt['right'])  # T_left_from_right
     doc = {'format': FORMAT, 'reference': 'right',
@@ -184,7 +187,8 @@ def test_node_starts_from_a_saved_calibration(stop_bag, tmp_path):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
-        params = _params(tmp_path / 'live') + [Parameter('ingest.prior_file', value=str(tmp_path))]
+        params = _params(tmp_path / 'live') + [Parameter('ingest.prior_file', value=str(tmp_path)),
+                                               Parameter('use_sim_time', value=True)]
         node = make_node_class()(context=ctx, parameter_overrides=params)
         spin_thread, executor = spin_in_thread(node, ctx)
         got: list[TransformStamped] = []
@@ -193,9 +197,13 @@ def test_node_starts_from_a_saved_calibration(stop_bag, tmp_path):
             depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         l_exec = rclpy.executors.SingleThreadedExecutor(context=ctx)
         l_exec.add_node(late)
-        deadline = time.monotonic() + 20
+        clock = late.create_publisher(Clock, '/clock', 10)
+        deadline, sim_s = time.monotonic() + 20, 1000.0
         while len(got) < 2 and time.monotonic() < deadline:
-            l_exec.spin_once(timeout_sec=0.1)
+            sim_s += 0.05  # simulated time advancing as a bag played with --clock would
+            clock.publish(Clock(clock=Time(sec=int(sim_s), nanosec=int(sim_s % 1 * 1e9))))
+            l_exec.spin_once(timeout_sec=0.05)
+        assert len(got) == 2 and all(1000 <= m.header.stamp.sec <= sim_s for m in got), [m.header for m in got]
         tr = {m.child_frame_id: m.transform for m in got}['cam_right']
         pose = transform(matrix_from_quaternion([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w]),
                          np.array([tr.translation.x, tr.translation.y, tr.translation.z]))
