@@ -105,23 +105,39 @@ def choose_prior(ing: IngestedBag, names: list[str], use_prior: bool) -> dict[st
     return ing.cams.prior_extrinsics() if use_prior else None
 
 
-def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: str | Path | None = None,
+def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_truth: str | Path | None = None,
               resume: bool = False, progress: bool = True, use_prior: bool = True) -> int:
-    """The whole curriculum over one bag; writes the results folder. Returns a process exit code."""
+    """The whole curriculum over one bag, or several drives of one rig (one sequence each);
+    writes the results folder. Returns a process exit code."""
     out_dir = Path(out_dir)
-    ing = ingest_bag(bag, cfg, progress)
-    print(describe_ingest(ing.stats), file=sys.stderr)
-    if not ing.samples:
+    bags = [Path(b) for b in bag] if isinstance(bag, list | tuple) else [Path(bag)]
+    ings = []
+    for b in bags:
+        ings.append(ingest_bag(b, cfg, progress))
+        print(describe_ingest(ings[-1].stats), file=sys.stderr)
+    ing = ings[0]
+    names = [c.name for c in ing.cfg.cameras]
+    for b, other in zip(bags[1:], ings[1:], strict=True):
+        if [c.name for c in other.cfg.cameras] != names:
+            print(f'sesc calibrate: error: {b} has cameras {[c.name for c in other.cfg.cameras]}, {bags[0]} has '
+                  f'{names}: one rig per calibration', file=sys.stderr)
+            return 2
+    samples = [replace(s, sequence=q) for q, i in enumerate(ings) for s in i.samples]
+    if not samples:
         print('sesc calibrate: error: no usable samples in the bag (see the drop counts above)', file=sys.stderr)
         return 3
-    gt_path = Path(ground_truth) if ground_truth else Path(bag) / 'ground_truth.yaml'
+    if len(bags) > 1:
+        print(f'{len(bags)} sequences: ' + ('one shared rig plus a residual per sequence'
+                                           if cfg.train.sequence_residuals else
+                                           'one shared rig (train.sequence_residuals=true for per-bag residuals)'),
+              file=sys.stderr)
+    gt_path = Path(ground_truth) if ground_truth else bags[0] / 'ground_truth.yaml'
     gt = None
     if ground_truth or gt_path.exists():
         gt = ground_truth_for(read_ground_truth(gt_path), ing.cams)
         print(f'ground truth: {gt_path}', file=sys.stderr)
-    names = [c.name for c in ing.cfg.cameras]
     prior = choose_prior(ing, names, use_prior)
-    trainer = Trainer(ing.cfg, names, ing.samples, prior=prior, checkpoint_dir=out_dir)
+    trainer = Trainer(ing.cfg, names, samples, prior=prior, checkpoint_dir=out_dir, sequences=len(bags))
     ckpt = out_dir / 'checkpoint.pt'
     if resume:
         if not ckpt.exists():
@@ -160,19 +176,28 @@ def calibrate(bag: str | Path, cfg: Config, out_dir: str | Path, ground_truth: s
         bar.close()
     trainer.save_checkpoint()
     snap = trainer.snapshot()
-    data_used = {'bag': str(bag), 'samples': len(ing.samples), 'samples_seen': snap.samples_seen,
-                 'ingest': ing.stats.as_dict(), 'ingest_seconds': round(ing.seconds, 2),
+    data_used = {'bag': str(bags[0]) if len(bags) == 1 else [str(b) for b in bags], 'samples': len(samples),
+                 'samples_seen': snap.samples_seen,
+                 'ingest': ing.stats.as_dict() if len(bags) == 1 else [i.stats.as_dict() for i in ings],
+                 'ingest_seconds': round(sum(i.seconds for i in ings), 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step}
     report = write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt,
-                           trainer.log_rows(), [s.name for s in trainer.stages], ing.cams.camera_info)
+                           trainer.log_rows(), [s.name for s in trainer.stages], ing.cams.camera_info,
+                           sequence_names=[str(b) for b in bags])
     if interrupted:
         print(f'\ninterrupted at step {snap.global_step}; partial results in {out_dir}. '
-              f'Continue with: sesc calibrate {bag} --out {out_dir} --resume', file=sys.stderr)
+              f'Continue with: sesc calibrate {" ".join(map(str, bags))} --out {out_dir} --resume', file=sys.stderr)
         return 130
     if gt is not None:
         print(format_table(extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name),
                            f'final errors against ground truth ({snap.global_step} steps, '
                            f'{data_used["train_seconds"]:.0f} s)'))
+    for q, E in enumerate(snap.sequence_extrinsics):  # each drive's own rig against its own ground truth
+        path = bags[q] / 'ground_truth.yaml'
+        if path.exists():
+            g = ground_truth_for(read_ground_truth(path), ings[q].cams)
+            print(format_table(extrinsic_errors(E, g.extrinsics(), ing.cfg.reference_name),
+                               f'sequence {q} ({bags[q].name}): shared rig + its residual'))
     for name, e in report.get('intrinsics_vs_ground_truth', {}).items():
         print(f'{name:<14} focal error {e["camera_info_focal_error_pct"]:+.2f} % (CameraInfo) -> '
               f'{e["learned_focal_error_pct"]:+.2f} % (learned), principal point '

@@ -170,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(handler=_simulate)
 
     cal = sub.add_parser('calibrate', help='run the SESC curriculum over a recorded bag; write a results folder')
-    cal.add_argument('bag', help='rosbag2 folder (MCAP or sqlite3), .mcap file or ROS 1 .bag')
+    cal.add_argument('bag', nargs='+', help='rosbag2 folder (MCAP or sqlite3), .mcap file or ROS 1 .bag; several '
+                     'drives of one rig calibrate one shared rig (+ per-bag residuals: train.sequence_residuals)')
     cal.add_argument('--out', default='results', help='results folder (checkpoints go there too)')
     cal.add_argument('--ground-truth', default=None,
                      help='ground-truth YAML (default: <bag>/ground_truth.yaml when it exists)')

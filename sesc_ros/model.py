@@ -115,7 +115,10 @@ class SescModel(nn.Module):
         tc = self.cfg.train
         B, N = batch.size
         result: dict[str, Tensor] = {}
-        E = self.rig.stacked()  # (N, 4, 4) float64
+        # (N, 4, 4) float64, or (B, N, 4, 4) with per-sequence residuals
+        E = self.rig.stacked(batch.sequence if self.rig.sequences > 1 else None)
+        if self.rig.sequences > 1 and terms & {'spatial', 'pose_consistency'}:
+            result['sequence_residual'] = (tc.sequence_residual_weight * self.rig.residual_penalty()).float()
         if 'pose_consistency' in terms:
             loss, parts = pose_consistency_loss(E, out.poses, self.ref_index, tc.pose_rot_weight,
                                                 tc.pose_trans_weight)
@@ -141,9 +144,9 @@ class SescModel(nn.Module):
                         [out.poses[:, c, 0].float(), out.poses[:, c, 1].float()])
                 if 'spatial' in terms and self.neighbors[c] and s == 0:
                     sources, Ks, Ts = [], [], []
-                    E_t_inv = invert_transform(E[c])
+                    E_t_inv = invert_transform(E[..., c, :, :])
                     for n in self.neighbors[c]:
-                        E_st = (E[n] @ E_t_inv).float()
+                        E_st = (E[..., n, :, :] @ E_t_inv).float()
                         for k, P in ((0, eye), (-1, out.poses[:, n, 0].float()), (1, out.poses[:, n, 1].float())):
                             sources.append(imgs[:, n, 1 + k])
                             Ks.append(K[:, n])

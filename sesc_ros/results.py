@@ -29,10 +29,16 @@ def _pose_entry(E: np.ndarray) -> dict:
             'rpy_deg': [round(math.degrees(v), 4) for v in rpy_from_matrix(pose[:3, :3])]}
 
 
+def _change(E: np.ndarray, P: np.ndarray) -> dict[str, float]:
+    return {'translation_m': round(float(np.linalg.norm(E[:3, 3] - P[:3, 3])), 6),
+            'rotation_deg': round(rotation_angle_deg(E[:3, :3], P[:3, :3]), 4)}
+
+
 def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
                   prior: dict[str, np.ndarray] | None, data_used: dict,
                   ground_truth: GroundTruth | None = None, log: list[dict] | None = None,
-                  stage_names: list[str] | None = None, camera_info: dict | None = None) -> dict:
+                  stage_names: list[str] | None = None, camera_info: dict | None = None,
+                  sequence_names: list[str] | None = None) -> dict:
     """Write every result file into ``out_dir``; returns the report dict. ``camera_info``
     (name -> ingest.decode.Intrinsics) turns SESC(I) corrections into refined full-resolution K."""
     out_dir = Path(out_dir)
@@ -50,8 +56,7 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
         if prior and c.name in prior:
             P = prior[c.name]
             entry['prior_pose_in_ref'] = _pose_entry(P)
-            entry['change_from_prior'] = {'translation_m': round(float(np.linalg.norm(E[:3, 3] - P[:3, 3])), 6),
-                                          'rotation_deg': round(rotation_angle_deg(E[:3, :3], P[:3, :3]), 4)}
+            entry['change_from_prior'] = _change(E, P)
         if c.name in snap.intrinsics:  # SESC(I): corrections to the CameraInfo, resolution-independent
             entry['learned_intrinsics'] = {k: round(v, 6) for k, v in snap.intrinsics[c.name].items()}
             if c.name in refined:
@@ -74,6 +79,13 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
                     'stage2_rotation_fit': q.rotation_fit},
         'data_used': data_used, 'cameras': cams,
     }
+    if snap.sequence_extrinsics:  # per-sequence residuals: each drive's own rig beside the shared one
+        names = sequence_names or [str(q) for q in range(len(snap.sequence_extrinsics))]
+        doc['per_sequence'] = [
+            {'sequence': names[q],
+             'cameras': [{'name': c.name, 'pose_in_ref': _pose_entry(E[c.name]),
+                          'residual': _change(E[c.name], snap.extrinsics[c.name])} for c in cameras]}
+            for q, E in enumerate(snap.sequence_extrinsics)]
     (out_dir / 'calibration.yaml').write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
     (out_dir / 'calibration.urdf.xml').write_text(urdf_snippet(snap.extrinsics, cameras, reference))
     (out_dir / 'static_transforms.sh').write_text(static_transform_lines(snap.extrinsics, cameras, reference))

@@ -1,5 +1,7 @@
 """The learnable rig: per-camera extrinsics ``E_i = T_{cam_i <- ref}`` (float64 Euler + translation).
-The reference camera has no parameters (identity). Learned intrinsics (SESC(I)) live in model.SescModel."""
+The reference camera has no parameters (identity). Optional per-sequence residuals (the paper's
+variant for fleets and drifting drives): sequence s sees ``D_i^s E_i`` with a small learned ``D_i^s``.
+Learned intrinsics (SESC(I)) live in model.SescModel."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ BACKWARD_EULER = (math.pi, 0.0, math.pi)  # a 180 deg turn about the camera's y 
 
 class LearnableRig(nn.Module):
     def __init__(self, names: list[str], reference: str, backward: dict[str, bool] | None = None,
-                 prior: dict[str, np.ndarray] | None = None) -> None:
+                 prior: dict[str, np.ndarray] | None = None, sequences: int = 1) -> None:
         super().__init__()
         if reference not in names:
             raise ValueError(f'reference: {reference!r} not among cameras {names}')
@@ -33,6 +35,11 @@ class LearnableRig(nn.Module):
                 euler[i] = torch.tensor(BACKWARD_EULER, dtype=torch.float64)
         self.euler = nn.Parameter(euler)
         self.translation = nn.Parameter(trans)
+        # per-sequence residuals, only with more than one sequence (zero: every sequence sees the shared rig)
+        self.sequences = max(int(sequences), 1)
+        n_res = self.sequences if self.sequences > 1 else 0
+        self.seq_euler = nn.Parameter(torch.zeros(n_res, len(self.others), 3, dtype=torch.float64))
+        self.seq_translation = nn.Parameter(torch.zeros(n_res, len(self.others), 3, dtype=torch.float64))
 
     def extrinsics(self) -> dict[str, Tensor]:
         """Name -> (4, 4) float64 ``T_{cam <- ref}`` (differentiable)."""
@@ -41,10 +48,30 @@ class LearnableRig(nn.Module):
         out[self.reference] = torch.eye(4, dtype=torch.float64, device=self.euler.device)
         return out
 
-    def stacked(self) -> Tensor:
-        """(N, 4, 4) in the order of ``names``."""
+    def stacked(self, sequence: Tensor | None = None) -> Tensor:
+        """(N, 4, 4) in the order of ``names``; with ``sequence`` (B,) and residuals, (B, N, 4, 4)
+        holding each sample's sequence-specific rig."""
         E = self.extrinsics()
-        return torch.stack([E[n] for n in self.names])
+        E = torch.stack([E[n] for n in self.names])
+        if sequence is None or self.sequences <= 1:
+            return E
+        D = make_transform(euler_to_matrix(self.seq_euler[sequence]), self.seq_translation[sequence])  # (B, N-1)
+        eye = torch.eye(4, dtype=D.dtype, device=D.device).expand(D.shape[0], 1, 4, 4)
+        ref = self.names.index(self.reference)
+        D = torch.cat([D[:, :ref], eye, D[:, ref:]], 1)
+        return D @ E[None]
+
+    def residual_penalty(self) -> Tensor:
+        """Sum of squared residuals (rad^2 + m^2): keeps the sequences close to the shared rig."""
+        return self.seq_euler.pow(2).sum() + self.seq_translation.pow(2).sum()
+
+    def sequence_extrinsics(self) -> list[dict[str, np.ndarray]]:
+        """Per sequence: name -> T_cam_from_ref with its residual (empty without residuals)."""
+        if self.sequences <= 1:
+            return []
+        with torch.no_grad():
+            E = self.stacked(torch.arange(self.sequences, device=self.euler.device)).cpu().numpy()
+        return [{n: E[s, i].copy() for i, n in enumerate(self.names)} for s in range(self.sequences)]
 
     def _with_reference(self, values: Tensor, ref_value: Tensor) -> Tensor:
         rows = list(values.unbind(0))

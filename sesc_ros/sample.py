@@ -17,6 +17,7 @@ class Sample:
     stamp_ns: int          # header stamp of the reference camera at t
     speed: float           # m/s at t (signed)
     yaw_rate: float        # rad/s at t (0 when odometry does not give it)
+    sequence: int = 0      # which drive / bag it came from (per-sequence residuals)
 
     @property
     def nbytes(self) -> int:
@@ -30,6 +31,7 @@ class Batch:
     dist: Tensor           # (B, N, 2)
     speed: Tensor          # (B,)
     yaw_rate: Tensor       # (B,)
+    sequence: Tensor       # (B,) int64
 
     @property
     def size(self) -> tuple[int, int]:
@@ -43,4 +45,5 @@ def collate(samples: list[Sample], device: torch.device) -> Batch:
     dist = torch.from_numpy(np.stack([s.dist for s in samples])).float().to(device)
     speed = torch.tensor([s.speed for s in samples], dtype=torch.float32, device=device)
     yaw = torch.tensor([s.yaw_rate for s in samples], dtype=torch.float32, device=device)
-    return Batch(imgs, K, dist, speed, yaw)
+    seq = torch.tensor([s.sequence for s in samples], dtype=torch.int64, device=device)
+    return Batch(imgs, K, dist, speed, yaw, seq)

@@ -65,11 +65,15 @@ class Snapshot:
     samples_seen: int = 0
     error: str | None = None
     intrinsics: dict[str, dict[str, float]] = field(default_factory=dict)  # SESC(I) corrections, when learned
+    sequence_extrinsics: list[dict[str, np.ndarray]] = field(default_factory=list)  # per-sequence residual rigs
 
 
 class Trainer:
     def __init__(self, cfg: Config, names: list[str], source: Sequence[Sample],
-                 prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None) -> None:
+                 prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None,
+                 sequences: int = 1) -> None:
+        """``sequences`` > 1 with train.sequence_residuals: samples carry a sequence index and each
+        sequence gets its own small residual on the shared rig."""
         self.cfg = cfg
         torch.set_num_threads(cfg.train.threads)
         # torch.optim imports torch._dynamo on the first optimiser (about 2 s, holding the import
@@ -78,7 +82,8 @@ class Trainer:
         self.device = select_device(cfg.train.device)
         backward = {c.name: c.backward for c in cfg.cameras}
         torch.manual_seed(cfg.train.seed)
-        self.rig = LearnableRig(names, cfg.reference_name, backward, prior)
+        self.rig = LearnableRig(names, cfg.reference_name, backward, prior,
+                                sequences if cfg.train.sequence_residuals else 1)
         self.model = SescModel(cfg, self.rig).to(self.device)
         self.model.init_pose_bias()
         self.stages: list[Stage] = build_curriculum(cfg.train)
@@ -249,7 +254,7 @@ class Trainer:
             out = self.model(batch, with_depth=stage.needs_depth, grad_pose=stage.train_pose,
                              grad_depth=stage.train_depth)
             terms = self.model.losses(batch, out, stage.losses)
-        loss = sum(terms[k] for k in stage.losses if k in terms)
+        loss = sum(terms[k] for k in stage.losses | {'sequence_residual'} if k in terms)
         assert self.optimizer is not None
         self.optimizer.zero_grad(set_to_none=True)
         if isinstance(loss, torch.Tensor) and loss.requires_grad:
@@ -367,7 +372,8 @@ class Trainer:
                           for i, n in enumerate(self.rig.names)}
         return Snapshot(self.stage.name if not self.finished else 'done', self.stage_index, self.stage_step,
                         self.global_step, self.finished, self.rig.as_numpy(), dict(losses), self.quality(),
-                        dt, self.samples_seen, intrinsics=intrinsics)
+                        dt, self.samples_seen, intrinsics=intrinsics,
+                        sequence_extrinsics=self.rig.sequence_extrinsics())
 
     def log_rows(self) -> list[dict]:
         """A copy of the per-step log, safe while the trainer thread runs."""

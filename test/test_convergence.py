@@ -86,3 +86,62 @@ def test_learned_intrinsics_recover_a_wrong_focal_length(stereo_scene):
     assert np.all(np.abs(fx / true_fx - 1) < 0.015), fx / true_fx
     cfg.train.learn_intrinsics = False  # off: the corrections are ignored, the CameraInfo is used as is
     assert torch.equal(model.intrinsics(batch.K), batch.K)
+
+
+def _render_stereo(rig, seed, times=(1.5, 3.5)):
+    W, H = rig.cameras[0].width, rig.cameras[0].height
+    traj = make_trajectory('urban', 8.0, seed=seed)
+    renderer = Renderer(build_world(traj, seed=seed))
+    samples, depths, motion = [], [], []
+    for t0 in times:
+        imgs = np.zeros((2, 3, H, W, 3), np.uint8)
+        depth = np.zeros((2, 1, H, W), np.float32)
+        for i, cam in enumerate(rig.cameras):
+            for j, k in enumerate((-1, 0, 1)):
+                img, d = renderer.render(cam, traj.pose(t0 + 0.1 * k) @ cam.T_base_cam)
+                imgs[i, j] = (img * 255 + 0.5).astype(np.uint8)
+                if k == 0:
+                    depth[i, 0] = np.where(d > 0, d, 1000.0)
+        samples.append(Sample(imgs, np.stack([c.K for c in rig.cameras]), np.ones((2, 2)), 0, 9.0, 0.1))
+        depths.append(depth)
+        motion.append(camera_motion(rig, traj, t0, 0.1))
+    return samples, depths, motion
+
+
+def test_per_sequence_residuals_fit_two_rigs_that_differ(stereo_scene):
+    """Two drives whose right cameras sit 16 cm apart (say, two cars of a fleet): one shared rig
+    cannot fit both, the shared rig plus a residual per sequence fits each to < 3 cm."""
+    import dataclasses
+
+    rig_a = stereo_scene[0]
+    right = rig_a.cameras[1]
+    T = right.T_base_cam.copy()
+    T[:3, 3] += T[:3, :3] @ np.array([0.16, 0.0, 0.0])  # 16 cm further out along the camera's x
+    rig_b = dataclasses.replace(rig_a, cameras=(rig_a.cameras[0], dataclasses.replace(right, T_base_cam=T)))
+    data = [(rig_a, _render_stereo(rig_a, seed=4)), (rig_b, _render_stereo(rig_b, seed=4))]
+    samples = [dataclasses.replace(s, sequence=q) for q, (_, (ss, _, _)) in enumerate(data) for s in ss]
+    depth = torch.from_numpy(np.concatenate([d for _, (_, dd, _) in data for d in dd]))
+    motion = torch.from_numpy(np.stack([m for _, (_, _, mm) in data for m in mm])).float()
+    truth = [r.extrinsics()['right'] for r in (rig_a, rig_b)]
+    start = (truth[0] + truth[1]) / 2  # the shared rig starts half-way
+    cams = [{'name': 'left', 'neighbors': ['right']}, {'name': 'right', 'neighbors': ['left']}]
+    batch = collate(samples, torch.device('cpu'))
+    out = Forward([depth], motion)
+    errors = {}
+    for residuals in (False, True):
+        torch.manual_seed(0)
+        cfg = config_from_dict({'cameras': cams, 'model': {'height': 64, 'width': 192, 'scales': 1},
+                                'train': {'sequence_residuals': residuals, 'sequence_residual_weight': 1e-3}})
+        model = SescModel(cfg, LearnableRig(['left', 'right'], 'left', prior={'right': start},
+                                            sequences=2 if residuals else 1))
+        opt = torch.optim.Adam(model.rig.parameters(), lr=5e-3)
+        for _ in range(100 if residuals else 30):  # without residuals it settles on one drive early
+            terms = model.losses(batch, out, frozenset({'spatial'}))
+            loss = terms['spatial'] + terms.get('sequence_residual', 0.0)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        per_seq = model.rig.sequence_extrinsics() or [model.rig.as_numpy()] * 2
+        errors[residuals] = [float(np.linalg.norm(per_seq[q]['right'][:3, 3] - truth[q][:3, 3])) for q in (0, 1)]
+    assert max(errors[False]) > 0.05, errors  # one rig for both: at least one drive stays off
+    assert max(errors[True]) < 0.03, errors

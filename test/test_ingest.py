@@ -68,6 +68,7 @@ def test_reduced_jpeg_decode_matches_a_full_decode(D):
     assert np.abs(fast - prep(rgb[::-1]).astype(float)).mean() > 20  # the comparison can fail
     assert np.allclose(prep.K, ImagePreparer(intr, 160, 96).K)
     assert np.allclose(prep.K[:2, :2], K[:2, :2] / 4) and prep.K[0, 2] == pytest.approx(79.5 + 0.125)
+    assert ImagePreparer(intr, 640, 480).reduce == 1  # training larger than the source: plain decode + resize
 
 
 def _samples(path, cfg=None):

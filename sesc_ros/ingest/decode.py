@@ -117,8 +117,8 @@ class ImagePreparer:
     def __init__(self, intr: Intrinsics, width: int, height: int) -> None:
         self.intr, self.width, self.height = intr, width, height
         self.K = _scale_K(intr.K, width / intr.width, height / intr.height)
-        self.reduce = max(r for r in (1, 2, 4, 8) if intr.width % r == 0 and intr.height % r == 0
-                          and intr.width // r >= width and intr.height // r >= height)
+        self.reduce = max((r for r in (2, 4, 8) if intr.width % r == 0 and intr.height % r == 0
+                           and intr.width // r >= width and intr.height // r >= height), default=1)
         self._maps = self._maps_reduced = None
         if intr.distorted:
             size = (intr.width, intr.height)

@@ -16,12 +16,13 @@ def ego_motion_in_reference(E: Tensor, P: Tensor) -> Tensor:
 
 def pose_consistency_loss(E: Tensor, P: Tensor, ref_index: int, rot_weight: float = 1.0,
                           trans_weight: float = 1.0) -> tuple[Tensor, dict[str, Tensor]]:
-    """E (N, 4, 4) float64 extrinsics; P (B, N, K, 4, 4) per-camera ego-motion for K contexts.
+    """E (N, 4, 4) float64 extrinsics, or (B, N, 4, 4) per sample (per-sequence residuals);
+    P (B, N, K, 4, 4) per-camera ego-motion for K contexts.
 
     Returns the loss (sum over non-reference cameras and contexts of batch means) and its parts.
     """
     P = P.double()
-    C = ego_motion_in_reference(E[None, :, None], P)  # (B, N, K, 4, 4)
+    C = ego_motion_in_reference(E[None, :, None] if E.dim() == 3 else E[:, :, None], P)  # (B, N, K, 4, 4)
     C_ref = C[:, ref_index:ref_index + 1]
     others = [i for i in range(E.shape[0]) if i != ref_index]
     C_o = C[:, others]

@@ -1,0 +1,53 @@
+"""`sesc calibrate` end to end on tiny simulated bags: results files, several drives with
+per-sequence residuals, and one clear error when the drives are of different rigs."""
+
+import json
+
+import pytest
+import yaml
+
+from sesc_ros.cli import main
+from sesc_ros.results import read_calibration
+from sesc_ros.sim.simulate import SimConfig, simulate
+
+TINY = ['model.height=64', 'model.width=64', 'model.encoder_channels=[8,8,8,8,8]',
+        'model.decoder_channels=[8,8,8,8,8]', 'model.scales=1', 'train.checkpoint_every=0',
+        'train.stages.monodepth.steps=2', 'train.stages.rotation.steps=3', 'train.stages.extrinsics.steps=3',
+        'train.stages.end_to_end.steps=2']
+
+
+@pytest.fixture(scope='module')
+def drives(tmp_path_factory):
+    root = tmp_path_factory.mktemp('drives')
+    base = dict(rig='stereo', width=128, height=64, seconds=1.5, workers=1, prior_noise_deg=1.0)
+    return [simulate(SimConfig(**base, seed=s), root / f'drive{s}', progress=False) for s in (1, 2)]
+
+
+def _sets(values):
+    return [a for v in values for a in ('--set', v)]
+
+
+def test_two_drives_give_a_shared_rig_and_one_residual_each(drives, tmp_path, capsys):
+    out = tmp_path / 'res'
+    rc = main(['calibrate', *map(str, drives), '--out', str(out), '--quiet',
+               *_sets(TINY + ['train.sequence_residuals=true'])])
+    assert rc == 0
+    doc = yaml.safe_load((out / 'calibration.yaml').read_text())
+    assert [s['sequence'] for s in doc['per_sequence']] == [str(d) for d in drives]
+    assert {c['name'] for c in doc['per_sequence'][1]['cameras']} == {'left', 'right'}
+    assert doc['data_used']['bag'] == [str(d) for d in drives]
+    reference, E = read_calibration(out)
+    assert reference == 'left' and set(E) == {'left', 'right'}
+    report = json.loads((out / 'report.json').read_text())
+    assert 'mean_translation_m' in report['errors_vs_ground_truth']
+    printed = capsys.readouterr().out
+    assert 'sequence 0' in printed and 'sequence 1' in printed  # each drive against its own ground truth
+    assert main(['evaluate', str(out), str(drives[0] / 'ground_truth.yaml')]) == 0
+
+
+def test_drives_of_different_rigs_are_refused(drives, tmp_path, capsys):
+    other = simulate(SimConfig(rig='ddad6', width=64, height=32, seconds=0.5, workers=1), tmp_path / 'six',
+                     progress=False)
+    rc = main(['calibrate', str(drives[0]), str(other), '--out', str(tmp_path / 'x'), '--quiet', *_sets(TINY)])
+    assert rc == 2
+    assert 'one rig per calibration' in capsys.readouterr().err
