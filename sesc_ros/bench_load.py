@@ -120,7 +120,7 @@ def bench_load(config: str, overrides: list[str], spec_overrides: dict) -> dict:
 
     from .bench_node import node_parameters
     from .config import load_config
-    from .node import make_node_class, spin_in_thread
+    from .node import make_node_class, spin_in_thread, stop_spinning
 
     cfg = load_config(config, overrides)
     spec = LoadSpec(cameras=[(c.name, c.image_topic, c.info_topic) for c in cfg.cameras],
@@ -167,11 +167,7 @@ def bench_load(config: str, overrides: list[str], spec_overrides: dict) -> dict:
         print(json.dumps(result, indent=2))
         return result
     finally:
-        node.shutdown()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        spin.join(10)
+        stop_spinning(node, executor, ctx, spin)
 
 
 def main(argv: list[str] | None = None) -> int:

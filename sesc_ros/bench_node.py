@@ -33,7 +33,7 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
     from .evaluation import extrinsic_errors, format_table, mean_errors
     from .groundtruth import read_ground_truth
     from .ingest.bag_source import open_bag, resolve_cameras
-    from .node import make_node_class, spin_in_thread
+    from .node import make_node_class, spin_in_thread, stop_spinning
     from .results import write_calibration_file
 
     cfg = load_config(config, overrides)
@@ -100,11 +100,7 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
         print(json.dumps(result, indent=2))
         return result
     finally:
-        node.shutdown()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        spin_thread.join(10)
+        stop_spinning(node, executor, ctx, spin_thread)
         assert not [t for t in threading.enumerate() if t.name == 'sesc-trainer']
 
 

@@ -323,6 +323,17 @@ def make_executor(context=None):
     return SingleThreadedExecutor(context=context)
 
 
+def stop_spinning(node, executor, context, thread: threading.Thread) -> None:
+    """Tear down what :func:`spin_in_thread` started: trainer, executor, node, context, thread."""
+    import rclpy
+
+    node.shutdown()
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+    thread.join(10)
+
+
 def spin_in_thread(node, context) -> tuple[threading.Thread, object]:
     """Spin ``node`` on its own executor thread (tests and embedding)."""
     executor = make_executor(context)

@@ -16,14 +16,13 @@ from sesc_ros.sim.trajectory import make_trajectory
 from sesc_ros.sim.world import build_world
 
 
-@pytest.fixture(scope='module')
-def stereo_scene():
-    W, H = 192, 64
-    rig = stereo(W, H)
-    traj = make_trajectory('urban', 8.0, seed=4)
-    renderer = Renderer(build_world(traj, seed=4))
+def _render_stereo(rig, seed, times=(1.5, 3.5)):
+    """Samples (true K, unit distances), true depth at t and true ego-motion of a stereo rig."""
+    W, H = rig.cameras[0].width, rig.cameras[0].height
+    traj = make_trajectory('urban', 8.0, seed=seed)
+    renderer = Renderer(build_world(traj, seed=seed))
     samples, depths, motion = [], [], []
-    for t0 in (1.5, 3.5, 5.5):
+    for t0 in times:
         imgs = np.zeros((2, 3, H, W, 3), np.uint8)
         depth = np.zeros((2, 1, H, W), np.float32)
         for i, cam in enumerate(rig.cameras):
@@ -31,10 +30,17 @@ def stereo_scene():
                 img, d = renderer.render(cam, traj.pose(t0 + 0.1 * k) @ cam.T_base_cam)
                 imgs[i, j] = (img * 255 + 0.5).astype(np.uint8)
                 if k == 0:
-                    depth[i, 0] = np.where(d > 0, d, 1000.0)  # sky at (nearly) infinity
+                    depth[i, 0] = np.where(d > 0, d, 1000.0)
         samples.append(Sample(imgs, np.stack([c.K for c in rig.cameras]), np.ones((2, 2)), 0, 9.0, 0.1))
         depths.append(depth)
         motion.append(camera_motion(rig, traj, t0, 0.1))
+    return samples, depths, motion
+
+
+@pytest.fixture(scope='module')
+def stereo_scene():
+    rig = stereo(192, 64)
+    samples, depths, motion = _render_stereo(rig, seed=4, times=(1.5, 3.5, 5.5))
     return rig, samples, np.concatenate(depths), np.stack(motion)
 
 
@@ -86,26 +92,6 @@ def test_learned_intrinsics_recover_a_wrong_focal_length(stereo_scene):
     assert np.all(np.abs(fx / true_fx - 1) < 0.015), fx / true_fx
     cfg.train.learn_intrinsics = False  # off: the corrections are ignored, the CameraInfo is used as is
     assert torch.equal(model.intrinsics(batch.K), batch.K)
-
-
-def _render_stereo(rig, seed, times=(1.5, 3.5)):
-    W, H = rig.cameras[0].width, rig.cameras[0].height
-    traj = make_trajectory('urban', 8.0, seed=seed)
-    renderer = Renderer(build_world(traj, seed=seed))
-    samples, depths, motion = [], [], []
-    for t0 in times:
-        imgs = np.zeros((2, 3, H, W, 3), np.uint8)
-        depth = np.zeros((2, 1, H, W), np.float32)
-        for i, cam in enumerate(rig.cameras):
-            for j, k in enumerate((-1, 0, 1)):
-                img, d = renderer.render(cam, traj.pose(t0 + 0.1 * k) @ cam.T_base_cam)
-                imgs[i, j] = (img * 255 + 0.5).astype(np.uint8)
-                if k == 0:
-                    depth[i, 0] = np.where(d > 0, d, 1000.0)
-        samples.append(Sample(imgs, np.stack([c.K for c in rig.cameras]), np.ones((2, 2)), 0, 9.0, 0.1))
-        depths.append(depth)
-        motion.append(camera_motion(rig, traj, t0, 0.1))
-    return samples, depths, motion
 
 
 def test_per_sequence_residuals_fit_two_rigs_that_differ(stereo_scene):
