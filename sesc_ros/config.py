@@ -91,7 +91,7 @@ class TrainConfig:
     learn_intrinsics: bool = False         # SESC(I): refine each camera's fx, fy, cx, cy (every stage but 2)
     lr_intrinsics: float = 1e-3            # Adam rate on (log fx, log fy, cx / W, cy / H) corrections
     sequence_residuals: bool = False       # one shared rig + a small residual per bag (sesc calibrate BAG BAG ...)
-    sequence_residual_weight: float = 10.0  # penalty per rad^2 / m^2 of residual
+    sequence_residual_weight: float = 1e-3  # penalty per rad^2 / m^2 of residual
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see Trainer._guard_rotation_fit)
 
