@@ -25,6 +25,7 @@ class CameraConfig:
     frame_id: str = ''
     backward: bool = False                 # faces backwards: rotation starts at (pi, 0, pi)
     neighbors: list[str] = field(default_factory=list)  # cameras it overlaps with (spatial losses)
+    mask: str = ''                         # image file, non-zero = usable pixel (e.g. the ego body masked out)
 
 
 @dataclass

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from .config import Config
+from .config import Config, ConfigError, resolve_data_path
 from .geometry import invert_transform, pose_vector_to_transform
 from .losses.pose_consistency import pose_consistency_loss
 from .losses.smoothness import smoothness_loss
@@ -24,8 +26,23 @@ def scale_translation(t: Tensor, dist: Tensor, eps: float = 1e-6) -> Tensor:
     return t * (dist / (t.norm(dim=-1) + eps))[..., None]
 
 
+def load_mask(path: str, width: int, height: int, what: str) -> np.ndarray:
+    """A mask image (non-zero = usable) at the training resolution, as float32 0 / 1."""
+    img = cv2.imread(str(resolve_data_path(path)), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise ConfigError(f'{what}: {path} is not a readable image')
+    small = cv2.resize((img > 0).astype(np.float32), (width, height), interpolation=cv2.INTER_AREA)
+    if not (small > 0.5).any():
+        raise ConfigError(f'{what}: {path} masks out every pixel')
+    return (small > 0.5).astype(np.float32)
+
+
 def _down(x: Tensor, f: int) -> Tensor:
     return x if f == 1 else F.avg_pool2d(x, f)
+
+
+def _down_mask(mask: Tensor | None, f: int) -> Tensor | None:
+    return None if mask is None else (_down(mask, f) > 0.5).float()
 
 
 def _scale_K(K: Tensor, f: int) -> Tensor:
@@ -65,6 +82,13 @@ class SescModel(nn.Module):
         by_name = {c.name: c for c in cfg.cameras}
         self.neighbors = [[names.index(n) for n in by_name[name].neighbors] if name in by_name else []
                           for name in names]
+        masks = [load_mask(by_name[n].mask, cfg.model.width, cfg.model.height, f'cameras.{n}.mask')
+                 if n in by_name and by_name[n].mask else None for n in names]
+        self.use_masks = any(m is not None for m in masks)
+        # (N, 1, H, W) usable target pixels: the photometric terms ignore the rest (ego body, glare)
+        self.register_buffer('masks', torch.stack([
+            torch.from_numpy(m) if m is not None else torch.ones(cfg.model.height, cfg.model.width)
+            for m in masks])[:, None], persistent=False)
 
     def init_pose_bias(self, scale: float = 0.05) -> None:
         """Start each camera's pose bias at its expected direction of travel for forward driving:
@@ -138,12 +162,13 @@ class SescModel(nn.Module):
             depth = depth.reshape(B, N, 1, H, W)
             for c in range(N):
                 target = imgs[:, c, 1]
+                mask = self.masks[c].expand(B, 1, H, W) if self.use_masks else None
                 if 'temporal' in terms:
                     temporal = temporal + temporal_loss(
                         target, [imgs[:, c, 0], imgs[:, c, 2]], depth[:, c], K[:, c],
-                        [out.poses[:, c, 0].float(), out.poses[:, c, 1].float()])
+                        [out.poses[:, c, 0].float(), out.poses[:, c, 1].float()], mask)
                 if 'spatial' in terms and self.neighbors[c] and s == 0:
-                    sources, Ks, Ts = [], [], []
+                    sources, Ks, Ts, src_masks = [], [], [], []
                     E_t_inv = invert_transform(E[..., c, :, :])
                     for n in self.neighbors[c]:
                         E_st = (E[..., n, :, :] @ E_t_inv).float()
@@ -151,11 +176,13 @@ class SescModel(nn.Module):
                             sources.append(imgs[:, n, 1 + k])
                             Ks.append(K[:, n])
                             Ts.append(P @ E_st)
+                            src_masks.append(self.masks[n].expand(B, 1, H, W) if self.use_masks else None)
                     for level in range(tc.spatial_levels):  # coarse levels widen the basin of the extrinsics
                         f = 2**level
                         spatial = spatial + spatial_loss(
                             _down(target, f), [_down(x, f) for x in sources], _down(depth[:, c], f),
-                            _scale_K(K[:, c], f), [_scale_K(k, f) for k in Ks], Ts, (tc.crop_top, tc.crop_bottom))
+                            _scale_K(K[:, c], f), [_scale_K(k, f) for k in Ks], Ts, (tc.crop_top, tc.crop_bottom),
+                            _down_mask(mask, f), [_down_mask(m, f) for m in src_masks] if self.use_masks else None)
             if 'smooth' in terms:
                 img_s = F.interpolate(imgs[:, :, 1].flatten(0, 1), d.shape[-2:], mode='area') if s else \
                     imgs[:, :, 1].flatten(0, 1)

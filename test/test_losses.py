@@ -55,3 +55,47 @@ def test_pooled_intrinsics_follow_the_pixel_centre_convention():
     u = (K[0] @ p / p[2])[:2]
     u4 = (_scale_K(K, 4)[0] @ p / p[2])[:2]
     assert torch.allclose(u4, (u - 1.5) / 4)  # pooled pixel j covers original pixels 4j .. 4j + 3
+
+
+def test_masked_pixels_do_not_enter_the_photometric_terms(tiny_config, tmp_path):
+    """cameras.<n>.mask (e.g. the ego body): changing the target image inside the masked region
+    leaves the temporal and spatial losses unchanged; outside it, they change."""
+    import cv2
+    import numpy as np
+    import pytest
+    from conftest import dummy_sample
+
+    from sesc_ros.config import ConfigError
+    from sesc_ros.model import Forward, SescModel
+    from sesc_ros.rig import LearnableRig
+    from sesc_ros.sample import collate
+
+    mask = np.full((128, 128), 255, np.uint8)
+    mask[80:, :] = 0  # bottom 3/8 of the image: the car's bonnet
+    cv2.imwrite(str(tmp_path / 'front.png'), mask)
+    cams = [{'name': 'front', 'neighbors': ['left'], 'mask': str(tmp_path / 'front.png')},
+            {'name': 'left', 'neighbors': ['front']}]
+    cfg = tiny_config(cams, {'crop_bottom': 0.0})
+    model = SescModel(cfg, LearnableRig(['front', 'left'], 'front'))
+    sample = dummy_sample(2)
+    depth = [torch.full((2, 1, 64, 64), 8.0)]
+    poses = torch.eye(4).repeat(1, 2, 2, 1, 1)
+    poses[..., 2, 3] = 0.5
+
+    def losses(images):
+        s = dummy_sample(2)
+        s.images = images
+        batch = collate([s], torch.device('cpu'))
+        terms = model.losses(batch, Forward(depth, poses), frozenset({'temporal', 'spatial'}))
+        return terms['temporal'].item(), terms['spatial'].item()
+
+    base = losses(sample.images)
+    inside, outside = sample.images.copy(), sample.images.copy()
+    inside[0, 1, 44:, :] = 255 - inside[0, 1, 44:, :]    # well inside the masked rows (40+ at 64 px)
+    outside[0, 1, 8:20, :] = 255 - outside[0, 1, 8:20, :]
+    assert losses(inside) == pytest.approx(base, rel=1e-6)
+    assert losses(outside)[0] != pytest.approx(base[0], rel=1e-3)
+    assert losses(outside)[1] != pytest.approx(base[1], rel=1e-3)
+    cams[0]['mask'] = str(tmp_path / 'missing.png')
+    with pytest.raises(ConfigError, match='cameras.front.mask'):
+        SescModel(tiny_config(cams), LearnableRig(['front', 'left'], 'front'))
