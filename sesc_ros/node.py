@@ -267,7 +267,8 @@ def make_node_class():
                 write_results(self.cfg.node.save_dir, snap, self.cfg.cameras, self.reference, self.prior, data,
                               log=self.trainer.log_rows(), stage_names=[s.name for s in self.trainer.stages],
                               camera_info={n: p.intr for n, p in self.preparers.items()})
-                self.trainer.save_checkpoint()
+                # the checkpoint is taken on the trainer thread between two steps (never mid-update)
+                self.thread.call(self.trainer.save_checkpoint).result(timeout=120)
                 response.success, response.message = True, f'results written to {self.cfg.node.save_dir}'
             except Exception as exc:
                 response.success, response.message = False, f'{type(exc).__name__}: {exc}'

@@ -1,5 +1,6 @@
 """Trainer behaviour: frozen modules stay frozen, checkpoints resume exactly, threads stop cleanly."""
 
+import threading
 import time
 
 import numpy as np
@@ -94,9 +95,15 @@ def test_background_thread_trains_and_stops(tiny_config):
     deadline = time.monotonic() + 60
     while tr.snapshot().global_step < 3 and time.monotonic() < deadline:
         time.sleep(0.05)
+    # work handed to the trainer thread runs there, between two steps (a consistent checkpoint)
+    seen = th.call(lambda: (threading.current_thread().name, tr.global_step)).result(timeout=30)
+    assert seen[0] == 'sesc-trainer' and seen[1] >= 3
+    failed = th.call(lambda: 1 / 0)
+    assert isinstance(failed.exception(timeout=30), ZeroDivisionError) and th.alive
     th.stop()
     assert not th.alive and th.error is None
     assert tr.snapshot().global_step >= 3
+    assert isinstance(th.call(lambda: None).exception(timeout=1), RuntimeError)  # stopped: refused, not hung
 
 
 def test_no_convergence_claim_without_motion(tiny_config):
