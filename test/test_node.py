@@ -2,6 +2,7 @@
 
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,40 +19,37 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, CompressedImage
 from std_srvs.srv import Trigger
 
+from sesc_ros.bench_node import node_parameters
 from sesc_ros.groundtruth import read_ground_truth
 from sesc_ros.ingest.bag_source import open_bag
 from sesc_ros.node import make_node_class, spin_in_thread
 from sesc_ros.results import FORMAT, evaluate_table
-from sesc_ros.sim.simulate import SimConfig, simulate
 from sesc_ros.transforms import matrix_from_quaternion, transform
 
 TYPES = {'sensor_msgs/msg/CompressedImage': CompressedImage, 'sensor_msgs/msg/CameraInfo': CameraInfo,
          'nav_msgs/msg/Odometry': Odometry}
 
 
-@pytest.fixture(scope='module')
-def stop_bag(tmp_path_factory):
-    cfg = SimConfig(rig='stereo', seconds=12.0, trajectory='stops', workers=1, seed=3)
-    return simulate(cfg, tmp_path_factory.mktemp('node') / 'stops', progress=False)
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / 'bags' / 'ddad6_sample'  # the bundled bag: 6 cameras, 20 s, two full stops
+FRAMES = {n: f'cam_{n}' for n in ('front', 'front_left', 'front_right', 'back_left', 'back_right', 'back')}
+
+
+@pytest.fixture
+def stop_bag():
+    return SAMPLE
 
 
 def _params(save_dir):
-    cams = {'left': ['right'], 'right': ['left']}
-    p = [Parameter('cameras.names', value=list(cams)), Parameter('reference', value='left'),
-         Parameter('model.height', value=64), Parameter('model.width', value=192),
-         Parameter('model.encoder_channels', value=[8, 8, 8, 8, 8]),
-         Parameter('model.decoder_channels', value=[8, 8, 8, 8, 8]), Parameter('model.scales', value=1),
-         Parameter('node.input_qos', value='reliable'), Parameter('node.min_samples', value=25),
-         Parameter('node.publish_rate_hz', value=10.0), Parameter('node.save_dir', value=str(save_dir)),
-         Parameter('node.after_convergence', value='idle'), Parameter('train.checkpoint_every', value=0)]
-    for stage, steps in (('monodepth', 10), ('rotation', 50), ('extrinsics', 10), ('end_to_end', 5)):
-        p.append(Parameter(f'train.stages.{stage}.steps', value=steps))
-    for name, nb in cams.items():
-        p += [Parameter(f'cameras.{name}.image_topic', value=f'/cameras/{name}/image_raw/compressed'),
-              Parameter(f'cameras.{name}.info_topic', value=f'/cameras/{name}/camera_info'),
-              Parameter(f'cameras.{name}.frame_id', value=f'cam_{name}'),
-              Parameter(f'cameras.{name}.neighbors', value=nb)]
-    return p
+    """The shipped ddad6 config with a tiny model and curriculum (from scratch: the shipped networks
+    are for 96x160)."""
+    tiny = ['model.height=64', 'model.width=96', 'model.encoder_channels=[8,8,8,8,8]',
+            'model.decoder_channels=[8,8,8,8,8]', 'model.scales=1', 'train.init_checkpoint=',
+            'node.input_qos=reliable', 'node.min_samples=25', 'node.publish_rate_hz=10.0',
+            f'node.save_dir={save_dir}', 'node.after_convergence=idle', 'train.checkpoint_every=0',
+            'train.stages.monodepth.steps=10', 'train.stages.rotation.steps=50',
+            'train.stages.extrinsics.steps=5', 'train.stages.end_to_end.steps=3']
+    return [Parameter(k, value=v) for k, v in node_parameters(str(ROOT / 'config' / 'ddad6.yaml'), tiny)]
 
 
 def _wait(cond, timeout):
@@ -143,16 +141,17 @@ def test_node_end_to_end(stop_bag, tmp_path):
         l_exec = rclpy.executors.SingleThreadedExecutor(context=ctx)
         l_exec.add_node(late)
         deadline = time.monotonic() + 20
-        while len(got) < 2 and time.monotonic() < deadline:
+        while len(got) < len(FRAMES) and time.monotonic() < deadline:
             l_exec.spin_once(timeout_sec=0.1)
         by_child = {m.child_frame_id: m for m in got}
-        assert set(by_child) == {'cam_left', 'cam_right'} and len(got) == 2, [m.child_frame_id for m in got]
-        assert all(m.header.frame_id == 'cam_left' for m in got)
+        assert set(by_child) == set(FRAMES.values()) and len(got) == len(FRAMES), [m.child_frame_id for m in got]
+        assert all(m.header.frame_id == 'cam_front' for m in got)
         snap = node.trainer.snapshot()
-        tr = by_child['cam_right'].transform
-        pose = transform(matrix_from_quaternion([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w]),
-                         np.array([tr.translation.x, tr.translation.y, tr.translation.z]))
-        assert np.allclose(pose, np.linalg.inv(snap.extrinsics['right']), atol=1e-5)  # pose of child in parent
+        for name in ('front_left', 'back'):
+            tr = by_child[FRAMES[name]].transform
+            pose = transform(matrix_from_quaternion([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w]),
+                             np.array([tr.translation.x, tr.translation.y, tr.translation.z]))
+            assert np.allclose(pose, np.linalg.inv(snap.extrinsics[name]), atol=1e-5)  # pose of child in parent
 
         # ~/save writes a result that `sesc evaluate` reads
         client = late.create_client(Trigger, '/calibrator/save')
@@ -162,7 +161,7 @@ def test_node_end_to_end(stop_bag, tmp_path):
             l_exec.spin_once(timeout_sec=0.1)
         assert future.result().success, future.result().message
         table, errs = evaluate_table(tmp_path / 'live', read_ground_truth(stop_bag / 'ground_truth.yaml'))
-        assert [e.name for e in errs] == ['right'] and 'average' in table
+        assert [e.name for e in errs] == [n for n in FRAMES if n != 'front'] and 'average' in table
         assert (tmp_path / 'live' / 'convergence.png').exists()
     finally:
         node.shutdown()
@@ -179,10 +178,10 @@ def test_node_starts_from_a_saved_calibration(stop_bag, tmp_path):
     """ingest.prior_file: a calibration saved against another reference camera is re-expressed in the
     node's reference, published latched before any training, and a missing file is a clear error.
     With use_sim_time the publications follow /clock (a bag played with --clock)."""
-    gt = read_ground_truth(stop_bag / 'ground_truth.yaml').extrinsics()  # T_cam_from_left
-    to_left = np.linalg.inv(gt['right'])  # T_left_from_right
-    doc = {'format': FORMAT, 'reference': 'right',
-           'cameras': [{'name': n, 'T_cam_from_ref': (gt[n] @ to_left).tolist()} for n in ('left', 'right')]}
+    gt = read_ground_truth(stop_bag / 'ground_truth.yaml').extrinsics()  # T_cam_from_front
+    to_front = np.linalg.inv(gt['front_left'])  # T_front_from_frontleft
+    doc = {'format': FORMAT, 'reference': 'front_left',
+           'cameras': [{'name': n, 'T_cam_from_ref': (gt[n] @ to_front).tolist()} for n in FRAMES]}
     (tmp_path / 'calibration.yaml').write_text(yaml.safe_dump(doc))
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -199,15 +198,16 @@ def test_node_starts_from_a_saved_calibration(stop_bag, tmp_path):
         l_exec.add_node(late)
         clock = late.create_publisher(Clock, '/clock', 10)
         deadline, sim_s = time.monotonic() + 20, 1000.0
-        while len(got) < 2 and time.monotonic() < deadline:
+        while len(got) < len(FRAMES) and time.monotonic() < deadline:
             sim_s += 0.05  # simulated time advancing as a bag played with --clock would
             clock.publish(Clock(clock=Time(sec=int(sim_s), nanosec=int(sim_s % 1 * 1e9))))
             l_exec.spin_once(timeout_sec=0.05)
-        assert len(got) == 2 and all(1000 <= m.header.stamp.sec <= sim_s for m in got), [m.header for m in got]
-        tr = {m.child_frame_id: m.transform for m in got}['cam_right']
-        pose = transform(matrix_from_quaternion([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w]),
-                         np.array([tr.translation.x, tr.translation.y, tr.translation.z]))
-        assert np.allclose(pose, np.linalg.inv(gt['right']), atol=1e-6)
+        assert len(got) == len(FRAMES) and all(1000 <= m.header.stamp.sec <= sim_s for m in got), got
+        for name in ('front_left', 'back'):
+            tr = {m.child_frame_id: m.transform for m in got}[FRAMES[name]]
+            pose = transform(matrix_from_quaternion([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w]),
+                             np.array([tr.translation.x, tr.translation.y, tr.translation.z]))
+            assert np.allclose(pose, np.linalg.inv(gt[name]), atol=1e-6)
         node.shutdown()
         executor.shutdown()
         spin_thread.join(10)
