@@ -106,11 +106,16 @@ def _bench(args: argparse.Namespace) -> int:
             Path(args.json).write_text(json.dumps(result, indent=2))
         return 0 if not result['trainer_error'] else 1
     if not args.bag:
-        print('sesc bench: error: BAG is required for ingest and accuracy', file=sys.stderr)
+        print('sesc bench: error: BAG is required for ingest, step, accuracy and node', file=sys.stderr)
         return 2
     cfg = _load_cfg(args)
     if args.what == 'ingest':
         bench.bench_ingest(args.bag, cfg)
+        return 0
+    if args.what == 'step':
+        result = bench.bench_step(args.bag, cfg)
+        if args.json:
+            Path(args.json).write_text(json.dumps(result, indent=2))
         return 0
     if args.what == 'node':
         from .bench_node import bench_node
@@ -201,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     conv.set_defaults(handler=_convert)
 
     b = sub.add_parser('bench', help='measurements: render / ingest speed, accuracy per stage with ablations')
-    b.add_argument('what', choices=['render', 'ingest', 'accuracy', 'node', 'load'])
+    b.add_argument('what', choices=['render', 'ingest', 'step', 'accuracy', 'node', 'load'])
     b.add_argument('--rate', type=float, default=1.0,
                    help='node: playback rate (1 = as recorded); load: camera rate in Hz (default 10)')
     b.add_argument('--seconds', type=float, default=30.0, help='load: how long the publisher runs')
