@@ -77,6 +77,7 @@ def publish(spec: LoadSpec) -> dict:
     while time.monotonic() < deadline and not all(
             p.get_subscription_count() for p in [*img_pubs, *info_pubs, odom_pub]):
         time.sleep(0.05)
+    time.sleep(0.5)  # discovery completes on the subscriber side too: best effort drops what it sends earlier
     sent = {'images': 0, 'camera_info': 0, 'odometry': 0}
     events = sorted([(k / spec.rate_hz, 'frame', k) for k in range(int(spec.seconds * spec.rate_hz))]
                     + [(k / spec.odom_rate_hz, 'odom', k) for k in range(int(spec.seconds * spec.odom_rate_hz) + 1)])
