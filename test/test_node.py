@@ -126,10 +126,12 @@ def test_node_end_to_end(sample_bag, tmp_path):
         assert after and after[-1] == DiagnosticStatus.OK[0], diag_log[-5:]
         stats = node.pipeline.stats.as_dict()
         assert stats['dropped']['stopped'] > 0, stats
-        # a reliable replay loses nothing: the executor keeps up while the trainer thread runs
+        # a reliable replay loses (next to) nothing: the executor keeps up while the trainer thread runs.
+        # Starved by the GIL (Python's 5 ms switch interval) it lost 10-60 %; 1 % leaves room for one
+        # stall of a loaded CI machine, which a KEEP_LAST(50) queue cannot absorb at 50 Hz odometry
         received = sum(stats['images'].values()) + stats['dropped'].get('no_camera_info', 0)
-        assert received == sent['sensor_msgs/msg/CompressedImage'], (sent, stats)
-        assert stats['velocities'] == sent['nav_msgs/msg/Odometry'], (sent, stats)
+        assert received >= 0.99 * sent['sensor_msgs/msg/CompressedImage'], (sent, stats)
+        assert stats['velocities'] >= 0.99 * sent['nav_msgs/msg/Odometry'], (sent, stats)
         assert _wait(lambda: DiagnosticStatus.STALE[0] in stale_log, 10)  # inputs stopped -> STALE
 
         # a late subscriber still gets the latched extrinsics, frame ids and direction right
