@@ -16,7 +16,7 @@ from .groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
 from .progress import progress_bar
-from .results import load_prior, write_results
+from .results import describe_prior, load_prior, write_results
 from .sample import Sample
 from .trainer import Snapshot, Trainer
 
@@ -99,8 +99,7 @@ def choose_prior(ing: IngestedBag, names: list[str], use_prior: bool) -> dict[st
     """ingest.prior_file when set, else the bag's /tf_static (unless ``use_prior`` is false)."""
     if ing.cfg.ingest.prior_file:
         prior, missing = load_prior(ing.cfg.ingest.prior_file, ing.cfg.reference_name, names)
-        print(f'prior: {ing.cfg.ingest.prior_file}' + (f' (not covering {", ".join(missing)})' if missing else ''),
-              file=sys.stderr)
+        print(describe_prior(ing.cfg.ingest.prior_file, missing), file=sys.stderr)
         return prior
     return ing.cams.prior_extrinsics() if use_prior else None
 

@@ -31,10 +31,10 @@ def load_mask(path: str, width: int, height: int, what: str) -> np.ndarray:
     img = cv2.imread(str(resolve_data_path(path)), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise ConfigError(f'{what}: {path} is not a readable image')
-    small = cv2.resize((img > 0).astype(np.float32), (width, height), interpolation=cv2.INTER_AREA)
-    if not (small > 0.5).any():
+    small = cv2.resize((img > 0).astype(np.float32), (width, height), interpolation=cv2.INTER_AREA) > 0.5
+    if not small.any():
         raise ConfigError(f'{what}: {path} masks out every pixel')
-    return (small > 0.5).astype(np.float32)
+    return small.astype(np.float32)
 
 
 def _down(x: Tensor, f: int) -> Tensor:
@@ -99,6 +99,10 @@ class SescModel(nn.Module):
             R = self.rig.rotations()  # (N, 3, 3) R_{cam <- ref}
             self.pose_bias.copy_((-scale * R[:, :, 2]).to(self.pose_bias))
 
+    def _mask(self, camera: int, batch: int) -> Tensor | None:
+        """(B, 1, H, W) usable pixels of a camera, or None when no camera has a mask."""
+        return self.masks[camera].expand(batch, *self.masks.shape[1:]) if self.use_masks else None
+
     def intrinsics(self, K: Tensor) -> Tensor:
         """K (B, N, 3, 3) with the learned corrections applied (unchanged without SESC(I))."""
         if not self.cfg.train.learn_intrinsics:
@@ -162,7 +166,7 @@ class SescModel(nn.Module):
             depth = depth.reshape(B, N, 1, H, W)
             for c in range(N):
                 target = imgs[:, c, 1]
-                mask = self.masks[c].expand(B, 1, H, W) if self.use_masks else None
+                mask = self._mask(c, B)
                 if 'temporal' in terms:
                     temporal = temporal + temporal_loss(
                         target, [imgs[:, c, 0], imgs[:, c, 2]], depth[:, c], K[:, c],
@@ -176,13 +180,13 @@ class SescModel(nn.Module):
                             sources.append(imgs[:, n, 1 + k])
                             Ks.append(K[:, n])
                             Ts.append(P @ E_st)
-                            src_masks.append(self.masks[n].expand(B, 1, H, W) if self.use_masks else None)
+                            src_masks.append(self._mask(n, B))
                     for level in range(tc.spatial_levels):  # coarse levels widen the basin of the extrinsics
                         f = 2**level
                         spatial = spatial + spatial_loss(
                             _down(target, f), [_down(x, f) for x in sources], _down(depth[:, c], f),
                             _scale_K(K[:, c], f), [_scale_K(k, f) for k in Ks], Ts, (tc.crop_top, tc.crop_bottom),
-                            _down_mask(mask, f), [_down_mask(m, f) for m in src_masks] if self.use_masks else None)
+                            _down_mask(mask, f), [_down_mask(m, f) for m in src_masks])
             if 'smooth' in terms:
                 img_s = F.interpolate(imgs[:, :, 1].flatten(0, 1), d.shape[-2:], mode='area') if s else \
                     imgs[:, :, 1].flatten(0, 1)

@@ -49,7 +49,7 @@ def make_node_class():
     )
     from .ingest.pipeline import IngestPipeline
     from .ingest.sample_buffer import SampleBuffer
-    from .results import load_prior, write_results
+    from .results import describe_prior, load_prior, write_results
     from .ros_params import declare_config
     from .trainer import Trainer, TrainerThread
     from .transforms import quaternion_from_matrix, rpy_from_matrix
@@ -80,8 +80,7 @@ def make_node_class():
             self.prior = None
             if self.cfg.ingest.prior_file:
                 self.prior, missing = load_prior(self.cfg.ingest.prior_file, self.reference, self.names)
-                self.get_logger().info(f'prior: {self.cfg.ingest.prior_file}'
-                                       + (f' (not covering {", ".join(missing)})' if missing else ''))
+                self.get_logger().info(describe_prior(self.cfg.ingest.prior_file, missing))
             self._start_trainer()
             if self.cfg.node.load_on_start:
                 self.trainer.load_checkpoint(self.cfg.node.load_on_start)

@@ -29,6 +29,25 @@ def _pose_entry(E: np.ndarray) -> dict:
             'rpy_deg': [round(math.degrees(v), 4) for v in rpy_from_matrix(pose[:3, :3])]}
 
 
+def _rows(M: np.ndarray, digits: int) -> list[list[float]]:
+    return [[round(float(v), digits) for v in row] for row in M]
+
+
+def _camera_entry(name: str, frame_id: str, ref_frame: str, E: np.ndarray) -> dict:
+    """The part of a calibration.yaml camera entry that read_calibration reads back."""
+    return {'name': name, 'frame_id': frame_id, 'parent_frame_id': ref_frame, 'pose_in_ref': _pose_entry(E),
+            'T_cam_from_ref': _rows(E, 9)}
+
+
+def _write_calibration_yaml(path: Path, doc: dict) -> None:
+    path.write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
+
+
+def describe_prior(path: str, missing: list[str]) -> str:
+    """One line for logs: where the prior came from and which cameras it leaves at the default start."""
+    return f'prior: {path}' + (f' (not covering {", ".join(missing)})' if missing else '')
+
+
 def _change(E: np.ndarray, P: np.ndarray) -> dict[str, float]:
     return {'translation_m': round(float(np.linalg.norm(E[:3, 3] - P[:3, 3])), 6),
             'rotation_deg': round(rotation_angle_deg(E[:3, :3], P[:3, :3]), 4)}
@@ -50,9 +69,7 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
     cams = []
     for c in cameras:
         E = snap.extrinsics[c.name]
-        entry = {'name': c.name, 'frame_id': c.frame_id, 'parent_frame_id': ref_frame,
-                 'pose_in_ref': _pose_entry(E),
-                 'T_cam_from_ref': [[round(float(v), 9) for v in row] for row in E]}
+        entry = _camera_entry(c.name, c.frame_id, ref_frame, E)
         if prior and c.name in prior:
             P = prior[c.name]
             entry['prior_pose_in_ref'] = _pose_entry(P)
@@ -60,9 +77,8 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
         if c.name in snap.intrinsics:  # SESC(I): corrections to the CameraInfo, resolution-independent
             entry['learned_intrinsics'] = {k: round(v, 6) for k, v in snap.intrinsics[c.name].items()}
             if c.name in refined:
-                entry['learned_intrinsics']['K'] = [[round(float(v), 4) for v in row] for row in refined[c.name]]
-                entry['learned_intrinsics']['camera_info_K'] = [
-                    [round(float(v), 4) for v in row] for row in camera_info[c.name].K]
+                entry['learned_intrinsics']['K'] = _rows(refined[c.name], 4)
+                entry['learned_intrinsics']['camera_info_K'] = _rows(camera_info[c.name].K, 4)
         if c.name != reference:
             entry['uncertainty'] = {'rotation_spread_deg': round(q.rot_spread_deg.get(c.name, float('nan')), 5),
                                     'translation_spread_m': round(q.trans_spread_m.get(c.name, float('nan')), 6),
@@ -86,7 +102,7 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
              'cameras': [{'name': c.name, 'pose_in_ref': _pose_entry(E[c.name]),
                           'residual': _change(E[c.name], snap.extrinsics[c.name])} for c in cameras]}
             for q, E in enumerate(snap.sequence_extrinsics)]
-    (out_dir / 'calibration.yaml').write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
+    _write_calibration_yaml(out_dir / 'calibration.yaml', doc)
     (out_dir / 'calibration.urdf.xml').write_text(urdf_snippet(snap.extrinsics, cameras, reference))
     (out_dir / 'static_transforms.sh').write_text(static_transform_lines(snap.extrinsics, cameras, reference))
     report = dict(doc)
@@ -139,16 +155,13 @@ def intrinsics_errors(refined: dict[str, np.ndarray], camera_info: dict,
 
 def write_calibration_file(path: Path, extrinsics: dict[str, np.ndarray], cameras: list, reference: str) -> Path:
     """A bare calibration.yaml (no training record), e.g. a bag's /tf_static as a prior for the node."""
-    frame = {c.name: c.frame_id for c in cameras}
-    cams = [{'name': c.name, 'frame_id': c.frame_id, 'parent_frame_id': frame[reference],
-             'pose_in_ref': _pose_entry(extrinsics[c.name]),
-             'T_cam_from_ref': [[round(float(v), 9) for v in row] for row in extrinsics[c.name]]}
-            for c in cameras if c.name in extrinsics]
-    doc = {'format': FORMAT, 'direction': DIRECTION, 'reference': reference, 'reference_frame_id': frame[reference],
+    ref_frame = {c.name: c.frame_id for c in cameras}[reference]
+    cams = [_camera_entry(c.name, c.frame_id, ref_frame, extrinsics[c.name]) for c in cameras if c.name in extrinsics]
+    doc = {'format': FORMAT, 'direction': DIRECTION, 'reference': reference, 'reference_frame_id': ref_frame,
            'cameras': cams}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
+    _write_calibration_yaml(path, doc)
     return path
 
 

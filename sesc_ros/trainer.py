@@ -157,6 +157,7 @@ class Trainer:
                 idx = np.sort(np.random.default_rng(self.cfg.train.seed).choice(n, MAX_MOTION_SAMPLES, replace=False))
             chunks = []
             self.model.pose_net.eval()
+            ref = self.model.ref_index
             with torch.no_grad():
                 expected = []
                 for a in range(0, len(idx), 8):
@@ -164,7 +165,6 @@ class Trainer:
                     chunks.append(self.model.predict_poses(collate(samples, self.device)).double())
                     self.motion_history.extend((s.speed, s.yaw_rate) for s in samples)
                     # the odometry's rotation per frame: |yaw rate| x the frame interval (distance / speed)
-                    ref = self.model.ref_index
                     expected += [abs(s.yaw_rate) * float(np.mean(s.dist[ref])) / max(abs(s.speed), 1e-3)
                                  for s in samples]
             self._motion = torch.cat(chunks)

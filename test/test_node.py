@@ -35,11 +35,6 @@ SAMPLE = ROOT / 'bags' / 'ddad6_sample'  # the bundled bag: 6 cameras, 20 s, two
 FRAMES = {n: f'cam_{n}' for n in ('front', 'front_left', 'front_right', 'back_left', 'back_right', 'back')}
 
 
-@pytest.fixture
-def sample_bag():
-    return SAMPLE
-
-
 def _params(save_dir):
     """The shipped ddad6 config with a tiny model and curriculum (from scratch: the shipped networks
     are for 96x160)."""
@@ -59,7 +54,7 @@ def _wait(cond, timeout):
     return cond()
 
 
-def test_node_end_to_end(sample_bag, tmp_path):
+def test_node_end_to_end(tmp_path):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = make_node_class()(context=ctx, parameter_overrides=_params(tmp_path / 'live'))
@@ -88,11 +83,11 @@ def test_node_end_to_end(sample_bag, tmp_path):
     w_thread.start()
     try:
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        with open_bag(sample_bag) as reader:
+        with open_bag(SAMPLE) as reader:
             conns = [c for c in reader.connections if c.msgtype in TYPES]
             pubs = {c.topic: player.create_publisher(TYPES[c.msgtype], c.topic, reliable) for c in conns}
             assert _wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 20)
-            traj = np.loadtxt(sample_bag / 'trajectory.csv', delimiter=',')
+            traj = np.loadtxt(SAMPLE / 'trajectory.csv', delimiter=',')
             frame_t, frame_v = (traj[:, 0] - traj[0, 0]) * 1e-9 + 0.2, traj[:, 4]
             pause_at = frame_t[np.argmin(np.where(frame_t > 2.0, frame_v, np.inf))]  # middle of the stop
             start_wall, first, paused = time.monotonic(), None, False
@@ -162,7 +157,7 @@ def test_node_end_to_end(sample_bag, tmp_path):
         while not future.done():
             l_exec.spin_once(timeout_sec=0.1)
         assert future.result().success, future.result().message
-        table, errs = evaluate_table(tmp_path / 'live', read_ground_truth(sample_bag / 'ground_truth.yaml'))
+        table, errs = evaluate_table(tmp_path / 'live', read_ground_truth(SAMPLE / 'ground_truth.yaml'))
         assert [e.name for e in errs] == [n for n in FRAMES if n != 'front'] and 'average' in table
         assert (tmp_path / 'live' / 'convergence.png').exists()
     finally:
@@ -176,11 +171,11 @@ def test_node_end_to_end(sample_bag, tmp_path):
     assert not [t for t in threading.enumerate() if t.name == 'sesc-trainer']
 
 
-def test_node_starts_from_a_saved_calibration(sample_bag, tmp_path):
+def test_node_starts_from_a_saved_calibration(tmp_path):
     """ingest.prior_file: a calibration saved against another reference camera is re-expressed in the
     node's reference, published latched before any training, and a missing file is a clear error.
     With use_sim_time the publications follow /clock (a bag played with --clock)."""
-    gt = read_ground_truth(sample_bag / 'ground_truth.yaml').extrinsics()  # T_cam_from_front
+    gt = read_ground_truth(SAMPLE / 'ground_truth.yaml').extrinsics()  # T_cam_from_front
     to_front = np.linalg.inv(gt['front_left'])  # T_front_from_frontleft
     doc = {'format': FORMAT, 'reference': 'front_left',
            'cameras': [{'name': n, 'T_cam_from_ref': (gt[n] @ to_front).tolist()} for n in FRAMES]}

@@ -123,9 +123,11 @@ class ImagePreparer:
         if intr.distorted:
             size = (intr.width, intr.height)
             self._maps = cv2.initUndistortRectifyMap(intr.K, intr.D, None, intr.K, size, cv2.CV_32FC1)
-            K_r = _scale_K(intr.K, 1 / self.reduce, 1 / self.reduce)
-            self._maps_reduced = cv2.initUndistortRectifyMap(
-                K_r, intr.D, None, K_r, (intr.width // self.reduce, intr.height // self.reduce), cv2.CV_32FC1)
+            self._maps_reduced = self._maps
+            if self.reduce > 1:
+                K_r = _scale_K(intr.K, 1 / self.reduce, 1 / self.reduce)
+                self._maps_reduced = cv2.initUndistortRectifyMap(
+                    K_r, intr.D, None, K_r, (intr.width // self.reduce, intr.height // self.reduce), cv2.CV_32FC1)
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         """A full-resolution (H, W, 3) image -> training resolution."""
