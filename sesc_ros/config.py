@@ -93,6 +93,9 @@ class TrainConfig:
     lr_intrinsics: float = 1e-3            # Adam rate on (log fx, log fy, cx / W, cy / H) corrections
     sequence_residuals: bool = False       # one shared rig + a small residual per bag (sesc calibrate BAG BAG ...)
     sequence_residual_weight: float = 1e-3  # penalty per rad^2 / m^2 of residual
+    rotation_from_odometry: bool = True    # set each camera's predicted rotation angle to the odometry's yaw
+                                           # turned between the frames (the angle is the same for every rigid
+                                           # camera); off, or odometry without a yaw rate: the paper's pose net
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see Trainer._guard_rotation_fit)
 

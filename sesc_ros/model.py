@@ -26,6 +26,16 @@ def scale_translation(t: Tensor, dist: Tensor, eps: float = 1e-6) -> Tensor:
     return t * (dist / (t.norm(dim=-1) + eps))[..., None]
 
 
+def scale_rotation(aa: Tensor, turn: Tensor, eps: float = 1e-6) -> Tensor:
+    """Odometry scaling of an axis-angle rotation: keep the axis, set the angle to the yaw turned.
+
+    A rigid camera turns by the same angle as the vehicle, whatever its mounting; only the axis
+    (the vehicle's up axis seen from the camera) is left to the pose net, as the translation's
+    direction is by velocity scaling. Assumes the vehicle's rotation is mostly yaw.
+    """
+    return aa * (turn / (aa.norm(dim=-1) + eps))[..., None]
+
+
 def load_mask(path: str, width: int, height: int, what: str) -> np.ndarray:
     """A mask image (non-zero = usable) at the training resolution, as float32 0 / 1."""
     img = cv2.imread(str(resolve_data_path(path)), cv2.IMREAD_GRAYSCALE)
@@ -123,6 +133,10 @@ class SescModel(nn.Module):
         aa, t = self.pose_net(earlier, later)
         t = t + self.pose_bias.repeat(B, 1).repeat(2, 1)  # rows ordered (context, sample, camera)
         dist = torch.cat([batch.dist[..., 0].reshape(-1), batch.dist[..., 1].reshape(-1)])
+        if self.cfg.train.rotation_from_odometry and batch.turn is not None:
+            turn = torch.cat([batch.turn[..., 0].reshape(-1), batch.turn[..., 1].reshape(-1)])
+            known = batch.has_turn[:, None].expand(B, N).reshape(-1).repeat(2)
+            aa = torch.where(known[:, None], scale_rotation(aa, turn), aa)
         T = pose_vector_to_transform(aa, scale_translation(t, dist))
         T_prev = invert_transform(T[:B * N])   # net(I_-1, I_0) = T_{0 <- -1}; we need T_{-1 <- 0}
         T_next = T[B * N:]

@@ -18,10 +18,13 @@ class Sample:
     speed: float           # m/s at t (signed)
     yaw_rate: float        # rad/s at t (0 when odometry does not give it)
     sequence: int = 0      # which drive / bag it came from (per-sequence residuals)
+    turn: np.ndarray | None = None  # (N, 2) radians turned over [t-1, t] and [t, t+1] (|integral of the
+    #                                 yaw rate| between the stamps); None when the odometry gives no yaw rate
 
     @property
     def nbytes(self) -> int:
-        return int(self.images.nbytes + self.K.nbytes + self.dist.nbytes)
+        extra = self.turn.nbytes if self.turn is not None else 0
+        return int(self.images.nbytes + self.K.nbytes + self.dist.nbytes + extra)
 
 
 @dataclass
@@ -32,6 +35,8 @@ class Batch:
     speed: Tensor          # (B,)
     yaw_rate: Tensor       # (B,)
     sequence: Tensor       # (B,) int64
+    turn: Tensor | None = None      # (B, N, 2) radians turned (0 where unknown)
+    has_turn: Tensor | None = None  # (B,) bool: the sample's odometry gives a yaw rate
 
     @property
     def size(self) -> tuple[int, int]:
@@ -46,4 +51,9 @@ def collate(samples: list[Sample], device: torch.device) -> Batch:
     speed = torch.tensor([s.speed for s in samples], dtype=torch.float32, device=device)
     yaw = torch.tensor([s.yaw_rate for s in samples], dtype=torch.float32, device=device)
     seq = torch.tensor([s.sequence for s in samples], dtype=torch.int64, device=device)
-    return Batch(imgs, K, dist, speed, yaw, seq)
+    turn = has_turn = None
+    if any(s.turn is not None for s in samples):
+        zero = np.zeros_like(samples[0].dist)
+        turn = torch.from_numpy(np.stack([s.turn if s.turn is not None else zero for s in samples])).float().to(device)
+        has_turn = torch.tensor([s.turn is not None for s in samples], device=device)
+    return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn)

@@ -21,7 +21,7 @@ from torch import Tensor
 from .config import Config, resolve_data_path
 from .curriculum import Stage, build_curriculum
 from .geometry import make_transform
-from .losses.pose_consistency import eliminate_translation, pose_consistency_loss, rotation_fit
+from .losses.pose_consistency import eliminate_translation, pose_consistency_loss, rotation_fit, yaw_gain
 from .model import SescModel
 from .networks import select_device
 from .rig import LearnableRig
@@ -32,7 +32,7 @@ TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
 MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
 MAX_LOG_ROWS = 20_000
 MIN_EGO_ROTATION_DEG = 0.1  # stage-2 guard: RMS ego-rotation per frame below which roll is undetermined
-BLIND_POSE_NET_RATIO = 0.5  # stage-2 guard: pose-net ego-rotation below this share of the odometry's yaw
+BLIND_POSE_NET_RATIO = 0.5  # stage-2 guard: pose net follows less than this share of the odometry's yaw
 MAX_DIRECTION_RES_DEG = 20.0  # stage-2 guard: direction-of-travel residual that no rigid rig leaves
 POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
 
@@ -70,6 +70,14 @@ class Snapshot:
     sequence_extrinsics: list[dict[str, np.ndarray]] = field(default_factory=list)  # per-sequence residual rigs
 
 
+def _signed_yaw(s: Sample, ref: int) -> tuple[float, float]:
+    """Yaw turned from frame t to t-1 and to t+1 [rad], from the odometry (0 when it gives none)."""
+    # without a turn from ingest: |yaw rate| x the frame interval (distance / speed)
+    turned = s.turn[ref] if s.turn is not None else abs(s.yaw_rate) * s.dist[ref] / max(abs(s.speed), 1e-3)
+    sign = math.copysign(1.0, s.yaw_rate)
+    return -sign * float(turned[0]), sign * float(turned[1])
+
+
 class Trainer:
     def __init__(self, cfg: Config, names: list[str], source: Sequence[Sample],
                  prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None,
@@ -96,7 +104,7 @@ class Trainer:
         self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
         self._motion: Tensor | None = None
         self._fit_start: Tensor | None = None  # rig rotations when stage 2 began (the guard's fallback)
-        self._expected_rotation_deg: float | None = None  # odometry's RMS rotation per frame (stage 2 samples)
+        self._odometry_yaw: Tensor | None = None  # (M, 2) signed yaw turned to frames t-1 / t+1 (stage 2 samples)
         self.rotation_fit: dict[str, dict] = {}  # the stage-2 guard's verdict per camera
         self.history: collections.deque = collections.deque(maxlen=cfg.train.window + 1)
         self.loss_history: collections.deque = collections.deque(maxlen=cfg.train.window)
@@ -159,16 +167,14 @@ class Trainer:
             self.model.pose_net.eval()
             ref = self.model.ref_index
             with torch.no_grad():
-                expected = []
+                yaw = []
                 for a in range(0, len(idx), 8):
                     samples = [self.source[int(i)] for i in idx[a:a + 8]]
                     chunks.append(self.model.predict_poses(collate(samples, self.device)).double())
                     self.motion_history.extend((s.speed, s.yaw_rate) for s in samples)
-                    # the odometry's rotation per frame: |yaw rate| x the frame interval (distance / speed)
-                    expected += [abs(s.yaw_rate) * float(np.mean(s.dist[ref])) / max(abs(s.speed), 1e-3)
-                                 for s in samples]
+                    yaw += [_signed_yaw(s, ref) for s in samples]
             self._motion = torch.cat(chunks)
-            self._expected_rotation_deg = math.degrees(float(np.sqrt(np.mean(np.square(expected)))))
+            self._odometry_yaw = torch.tensor(yaw, dtype=torch.float64)
         return self._motion
 
     def _motion_loss(self) -> tuple[Tensor, dict[str, Tensor]]:
@@ -189,13 +195,17 @@ class Trainer:
         MIN_EGO_ROTATION_DEG per frame (nothing determines roll); a camera keeps its start when
         its direction of travel misses the reference's by more than any rigid rig allows.
         """
-        rig = self.model.rig
+        rig, ref = self.model.rig, self.model.ref_index
+        P = self._motion_cache()
         with torch.no_grad():
-            rot_res, dir_res, magnitude = rotation_fit(rig.rotations(), self._motion_cache(), self.model.ref_index)
+            rot_res, dir_res, magnitude = rotation_fit(rig.rotations(), P, ref)
         seen = math.degrees(float(magnitude))
-        expected = self._expected_rotation_deg
-        if expected is not None and expected >= MIN_EGO_ROTATION_DEG and seen < BLIND_POSE_NET_RATIO * expected:
-            rig_reason = f'pose net sees {seen:.3f} deg/frame of rotation, odometry {expected:.3f}: not trained enough'
+        yaw = self._odometry_yaw
+        expected = math.degrees(float(yaw.square().mean().sqrt())) if yaw is not None else None
+        gain = yaw_gain(P[:, ref, :, :3, :3], yaw) if expected is not None and expected > 0 else None
+        if expected is not None and expected >= MIN_EGO_ROTATION_DEG and gain < BLIND_POSE_NET_RATIO:
+            rig_reason = (f'pose net follows {gain:.2f} of the odometry\'s {expected:.3f} deg/frame of turning: '
+                          'not trained enough')
         elif seen < MIN_EGO_ROTATION_DEG:
             rig_reason = f'{seen:.3f} deg/frame of ego-rotation: too little turning to determine roll'
         else:
@@ -215,6 +225,7 @@ class Trainer:
                                        'direction_residual_deg': round(direction, 3),
                                        'ego_rotation_deg': round(seen, 4),
                                        'odometry_rotation_deg': round(expected, 4) if expected is not None else None,
+                                       'yaw_gain': round(gain, 4) if gain is not None else None,
                                        'kept_start': kept, 'reason': reason or 'ego-motion consistent'}
 
     def _advance(self) -> None:

@@ -169,6 +169,27 @@ def test_pipeline_waits_for_velocity_and_counts_unmatched():
     assert got and got[-1].dist[0, 1] == pytest.approx(0.5, rel=1e-6)
 
 
+@pytest.mark.parametrize('yaw_rate', [0.0, 0.3, -0.3])
+def test_samples_carry_the_yaw_turned_only_when_the_odometry_gives_a_yaw_rate(yaw_rate):
+    """|yaw rate| integrated between each camera's own stamps; exactly 0.0 throughout is a source that
+    does not fill twist.angular.z, which must not pin the pose net's rotation to zero."""
+    got = []
+    pipe = IngestPipeline(['a', 'b'], 'a', load_config().ingest, got.append, {'a': np.eye(3), 'b': np.eye(3)})
+    img = np.zeros((4, 4, 3), np.uint8)
+    for j in range(40):
+        pipe.add_velocity(START - 10**8 + j * 2 * 10**7, 5.0, yaw_rate)
+    for i in range(4):
+        pipe.add_image('a', START + i * 10**8, img)
+        pipe.add_image('b', START + i * 10**8 + 5_000_000 * (i % 2), img)  # b's interval alternates 105 / 95 ms
+    pipe.finish()
+    assert got
+    if yaw_rate == 0.0:
+        assert all(s.turn is None for s in got)
+        return
+    s = got[0]  # frames 0, 1, 2
+    assert s.turn == pytest.approx(np.array([[0.03, 0.03], [0.0315, 0.0285]]), rel=1e-6)
+
+
 def test_ros1_bag_gives_the_same_samples_as_its_rosbag2_source(tmp_path):
     from rosbags.convert import convert
     from rosbags.typesys import Stores, get_typestore

@@ -1,5 +1,6 @@
 """Loss building blocks behave as defined in METHOD.md."""
 
+import numpy as np
 import torch
 from torch.nn import functional as F
 
@@ -45,6 +46,35 @@ def test_velocity_scaling_sets_length_and_keeps_direction_gradient():
     out[0, 0].backward()
     # |t| is not detached: moving t along itself does not change the output
     assert abs(float(t.grad @ t.detach()[0])) < 1e-6
+
+
+def test_rotation_from_odometry_sets_every_cameras_angle_where_the_yaw_is_known(tiny_config):
+    """The pose net keeps the axis; the angle is the odometry's yaw turned over each interval, for
+    every camera; samples without a yaw rate (turn None) keep the net's own angle, as does the switch."""
+    from conftest import dummy_sample
+
+    from sesc_ros.geometry import matrix_to_axis_angle
+    from sesc_ros.model import SescModel
+    from sesc_ros.rig import LearnableRig
+    from sesc_ros.sample import collate
+
+    torch.manual_seed(0)
+    cams = [{'name': 'a'}, {'name': 'b'}]
+    with_turn = dummy_sample(2)
+    with_turn.turn = np.array([[0.02, 0.03], [0.025, 0.035]])
+    samples = [with_turn, dummy_sample(2, seed=1)]
+    angles = {}
+    for on in (True, False):
+        cfg = tiny_config(cams, {'rotation_from_odometry': on})
+        model = SescModel(cfg, LearnableRig(['a', 'b'], 'a')).eval()
+        torch.manual_seed(0)
+        model.pose_net.load_state_dict(SescModel(cfg, LearnableRig(['a', 'b'], 'a')).pose_net.state_dict())
+        with torch.no_grad():
+            P = model.predict_poses(collate(samples, torch.device('cpu')))
+        angles[on] = matrix_to_axis_angle(P[..., :3, :3].double()).norm(dim=-1)  # (B, N, 2)
+    assert torch.allclose(angles[True][0], torch.from_numpy(with_turn.turn), rtol=1e-2)
+    assert torch.allclose(angles[True][1], angles[False][1], atol=1e-6)  # no yaw rate: the net's own angle
+    assert not torch.allclose(angles[False][0], torch.from_numpy(with_turn.turn), atol=1e-3)
 
 
 def test_pooled_intrinsics_follow_the_pixel_centre_convention():

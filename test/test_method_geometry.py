@@ -15,7 +15,7 @@ from sesc_ros.geometry import (
     matrix_to_axis_angle,
     matrix_to_euler,
 )
-from sesc_ros.losses.pose_consistency import ego_motion_in_reference, pose_consistency_loss
+from sesc_ros.losses.pose_consistency import ego_motion_in_reference, pose_consistency_loss, yaw_gain
 from sesc_ros.sim.ground_truth_motion import camera_motion
 from sesc_ros.sim.rigs import ddad6
 from sesc_ros.sim.trajectory import make_trajectory
@@ -66,10 +66,19 @@ def test_geodesic_is_finite_at_zero_and_pi():
         assert torch.isfinite(ang) and torch.isfinite(a.grad)
 
 
-def _exact_motion(rig, seconds=12.0, n=24, seed=2):
+def _exact_motion(rig, seconds=12.0, n=24, seed=2, with_yaw=False):
+    """(B, N, 2, 4, 4) true ego-motion; with_yaw: also (B, 2) the vehicle's yaw turned to t -/+ 0.1 s."""
     traj = make_trajectory('urban', seconds + 1, seed=seed)
     times = np.linspace(0.5, seconds, n)
-    return np.stack([camera_motion(rig, traj, t, 0.1) for t in times])  # (B, N, 2, 4, 4)
+    P = np.stack([camera_motion(rig, traj, t, 0.1) for t in times])
+    if not with_yaw:
+        return P
+
+    def heading(t):
+        T = traj.pose(t)
+        return math.atan2(T[1, 0], T[0, 0])
+    yaw = np.array([[heading(t - 0.1) - heading(t), heading(t + 0.1) - heading(t)] for t in times])
+    return P, yaw
 
 
 def test_true_extrinsics_make_all_ego_motions_agree():
@@ -144,24 +153,41 @@ def test_stage2_keeps_the_start_when_ego_motion_fits_no_rigid_rig(tiny_config):
 
 
 def test_stage2_keeps_the_start_when_the_pose_net_is_blind_to_turning(tiny_config):
-    """An untrained pose net predicts almost no rotation while the odometry reports turns: roll about
-    the direction of travel is then free, and stage 2 must not move the rig."""
+    """An untrained pose net does not follow the turns the odometry reports (too little rotation, or,
+    with its angle set from the odometry, a constant axis): roll about the direction of travel is
+    then free, and stage 2 must not move the rig. Exact ego-motion with the true yaw is accepted."""
     rig = ddad6()
     names = [c.name for c in rig.cameras]
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
                       {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end'],
                        'stages': {'rotation': {'steps': 150}}})  # the verdict, not convergence
-    P = _exact_motion(rig, seconds=16.0, n=48)
-    seen = math.degrees(float(torch.from_numpy(P[:, 0, :, :3, :3]).diagonal(dim1=-2, dim2=-1).sum(-1)
-                              .sub(1).div(2).clamp(-1, 1).acos().pow(2).mean().sqrt()))
-    for odometry_deg, kept in ((seen, False), (4 * seen, True)):
+    P, yaw = _exact_motion(rig, seconds=16.0, n=48, with_yaw=True)
+    # a net that predicts one fixed rotation axis, its angle set to the odometry's (rotation_from_odometry)
+    constant = P.copy()
+    axis = np.array([0.3, -0.9, 0.1]) / np.linalg.norm([0.3, -0.9, 0.1])
+    for i in range(len(names)):
+        constant[:, i, :, :3, :3] = axis_angle_to_matrix(torch.from_numpy(np.abs(yaw)[..., None] * axis)).numpy()
+    cases = (('exact', P, yaw, False), ('sees a quarter of the turning', P, 4 * yaw, True),
+             ('constant axis, odometry angle', constant, yaw, True))
+    for label, motion, odometry_yaw, kept in cases:
         trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
-        trainer._motion = torch.from_numpy(P.copy())
-        trainer._expected_rotation_deg = odometry_deg
+        trainer._motion = torch.from_numpy(motion.copy())
+        trainer._odometry_yaw = torch.from_numpy(odometry_yaw)
         trainer.run()
         fit = trainer.rotation_fit
-        assert all(fit[n]['kept_start'] == kept for n in names[1:]), fit
-        assert ('not trained enough' in fit['back']['reason']) == kept
+        assert all(fit[n]['kept_start'] == kept for n in names[1:]), (label, fit)
+        assert ('not trained enough' in fit['back']['reason']) == kept, label
+    assert abs(trainer.rotation_fit['back']['yaw_gain']) < 0.5
+
+
+def test_yaw_gain_of_exact_motion_is_one():
+    rig = ddad6()
+    P, yaw = _exact_motion(rig, seconds=16.0, n=48, with_yaw=True)
+    R = torch.from_numpy(P[:, :, :, :3, :3])
+    for i in range(len(rig.cameras)):  # every camera turns with the vehicle, whatever its mounting
+        assert yaw_gain(R[:, i], torch.from_numpy(yaw)) == pytest.approx(1.0, abs=0.02)
+    assert yaw_gain(R[:, 0], torch.from_numpy(-yaw)) == pytest.approx(1.0, abs=0.02)  # sign is free
+    assert yaw_gain(R[:, 0], torch.from_numpy(3 * yaw)) == pytest.approx(1 / 3, abs=0.01)
 
 
 def test_inverse_transform():

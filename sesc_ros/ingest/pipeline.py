@@ -61,6 +61,7 @@ class VelocityBuffer:
         self.v: list[float] = []
         self.w: list[float] = []
         self.max_len = max_len
+        self.gives_yaw_rate = False  # a source that never fills twist.angular.z reports exactly 0.0
 
     def add(self, stamp: int, v: float, w: float) -> None:
         i = bisect.bisect(self.t, stamp)
@@ -69,6 +70,7 @@ class VelocityBuffer:
         self.t.insert(i, stamp)
         self.v.insert(i, v)
         self.w.insert(i, w)
+        self.gives_yaw_rate = self.gives_yaw_rate or w != 0.0
         if len(self.t) > self.max_len:
             del self.t[0], self.v[0], self.w[0]
 
@@ -82,13 +84,21 @@ class VelocityBuffer:
     def at(self, stamp: int) -> tuple[float, float]:
         return float(np.interp(stamp, self.t, self.v)), float(np.interp(stamp, self.t, self.w))
 
-    def distance(self, a: int, b: int) -> float:
-        """Metres travelled between stamps a and b (|v| integrated, trapezoid over samples)."""
+    def _integral(self, values: list[float], a: int, b: int, absolute: bool) -> float:
+        """Trapezoid integral of ``values`` (or of their magnitude) over [a, b], in value x seconds."""
         lo, hi = min(a, b), max(a, b)
         i, j = bisect.bisect_right(self.t, lo), bisect.bisect_left(self.t, hi)
         ts = np.concatenate([[lo], np.asarray(self.t[i:j], float), [hi]])
-        vs = np.abs(np.interp(ts, self.t, self.v))
-        return float(np.trapezoid(vs, ts) * 1e-9)
+        vs = np.interp(ts, self.t, values)
+        return float(np.trapezoid(np.abs(vs) if absolute else vs, ts) * 1e-9)
+
+    def distance(self, a: int, b: int) -> float:
+        """Metres travelled between stamps a and b (|v| integrated)."""
+        return self._integral(self.v, a, b, absolute=True)
+
+    def turn(self, a: int, b: int) -> float:
+        """Radians turned between stamps a and b (|yaw rate integrated|)."""
+        return abs(self._integral(self.w, a, b, absolute=False))
 
 
 class IngestPipeline:
@@ -227,8 +237,13 @@ class IngestPipeline:
         dist = np.array([[self.velocity.distance(int(prev.stamps[i]), int(cur.stamps[i])),
                           self.velocity.distance(int(cur.stamps[i]), int(nxt.stamps[i]))]
                          for i in range(len(self.names))])
+        turn = None
+        if self.velocity.gives_yaw_rate:
+            turn = np.array([[self.velocity.turn(int(prev.stamps[i]), int(cur.stamps[i])),
+                              self.velocity.turn(int(cur.stamps[i]), int(nxt.stamps[i]))]
+                             for i in range(len(self.names))])
         images = np.stack([np.stack([prev.images[i], cur.images[i], nxt.images[i]])
                            for i in range(len(self.names))])
         K = np.stack([self.K[n] for n in self.names])
         self.stats.samples += 1
-        self.sink(Sample(images, K, dist, t0, v, w))
+        self.sink(Sample(images, K, dist, t0, v, w, turn=turn))

@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from ..geometry import geodesic_angle, invert_transform
+from ..geometry import geodesic_angle, invert_transform, matrix_to_axis_angle
 
 
 def ego_motion_in_reference(E: Tensor, P: Tensor) -> Tensor:
@@ -55,6 +55,20 @@ def rotation_fit(R_E: Tensor, P: Tensor, ref_index: int) -> tuple[Tensor, Tensor
     eye = torch.eye(3, dtype=RP.dtype, device=RP.device).expand_as(RP[:, ref_index])
     magnitude = geodesic_angle(RP[:, ref_index], eye).pow(2).mean().sqrt()
     return rot_res, dir_res, magnitude
+
+
+def yaw_gain(R_ref: Tensor, yaw: Tensor) -> float:
+    """How much of the odometry's turning the reference camera's ego-rotation follows, axis and sign.
+
+    ``R_ref`` (M, K, 3, 3) predicted rotations ``T_{cam@k <- cam@0}``, ``yaw`` (M, K) the signed yaw
+    turned from frame 0 to frame k. The rotation vectors are regressed on the yaw through one fixed
+    axis (the vehicle's up axis seen from the camera, sign free): the slope's length is 1 for a net
+    that sees every turn, 0 for one that sees none, predicts a constant rotation, or a random axis.
+    Unlike the predicted angle alone, it also judges a net whose angle is set from the odometry.
+    """
+    r = matrix_to_axis_angle(R_ref.double()).reshape(-1, 3)
+    y = yaw.double().reshape(-1)
+    return float((r * y[:, None]).sum(0).norm() / y.square().sum().clamp_min(1e-12))
 
 
 # Ridge weight (sigma_motion / sigma_prior)^2: ~2 cm per-frame translation noise of the ego-motion
