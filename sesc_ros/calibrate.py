@@ -88,6 +88,10 @@ def _error_postfix(snap: Snapshot, gt: GroundTruth | None, reference: str) -> di
 def describe_rotation_fit(fit: dict[str, dict]) -> str:
     """Stage 2's guard, one line per camera."""
     lines = ['stage 2 check of the ego-motion (rotation residual vs reference ego-rotation; direction of travel):']
+    first = next(iter(fit.values()), {})
+    if first.get('yaw_gain') is not None:
+        lines.append(f'  the pose net follows {first["yaw_gain"]:.2f} of the odometry\'s turning '
+                     f'({first["odometry_rotation_deg"]:.3f} deg/frame)')
     for name, v in fit.items():
         verdict = f'KEPT START: {v["reason"]}' if v['kept_start'] else 'accepted'
         lines.append(f'  {name:<14} rotation {v["rotation_residual_deg"]:.3f} deg ({v["rotation_residual_ratio"]:.2f}x)'

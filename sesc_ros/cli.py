@@ -106,7 +106,7 @@ def _bench(args: argparse.Namespace) -> int:
             Path(args.json).write_text(json.dumps(result, indent=2))
         return 0 if not result['trainer_error'] else 1
     if not args.bag:
-        print('sesc bench: error: BAG is required for ingest, step, accuracy and node', file=sys.stderr)
+        print('sesc bench: error: BAG is required for ingest, step, accuracy, node and scale', file=sys.stderr)
         return 2
     cfg = _load_cfg(args)
     if args.what == 'ingest':
@@ -116,6 +116,13 @@ def _bench(args: argparse.Namespace) -> int:
         result = bench.bench_step(args.bag, cfg)
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2))
+        return 0
+    if args.what == 'scale':
+        from .bench_scale import bench_scale
+
+        result = bench_scale(args.bag, cfg, args.checkpoint)
+        if args.json:
+            Path(args.json).write_text(json.dumps(result, indent=2, default=float))
         return 0
     if args.what == 'node':
         from .bench_node import bench_node
@@ -206,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     conv.set_defaults(handler=_convert)
 
     b = sub.add_parser('bench', help='measurements: render / ingest speed, accuracy per stage with ablations')
-    b.add_argument('what', choices=['render', 'ingest', 'step', 'accuracy', 'node', 'load'])
+    b.add_argument('what', choices=['render', 'ingest', 'step', 'accuracy', 'node', 'load', 'scale'])
     b.add_argument('--rate', type=float, default=1.0,
                    help='node: playback rate (1 = as recorded); load: camera rate in Hz (default 10)')
     b.add_argument('--seconds', type=float, default=30.0, help='load: how long the publisher runs')
@@ -218,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument('--no-ablations', action='store_true')
     b.add_argument('--depth', action='store_true', help='also depth metrics, SESC vs SESC-dagger (needs depth.npz)')
     b.add_argument('--json', default=None, help='write all figures to this JSON file')
+    b.add_argument('--checkpoint', default=None, help='scale: networks of a results folder (its checkpoint.pt)')
     _add_config_args(b)
     b.set_defaults(handler=_bench)
     return parser

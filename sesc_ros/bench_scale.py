@@ -1,0 +1,125 @@
+"""Metric scale against the simulator's truth: where translation errors that grow with the
+baseline come from.
+
+Every extrinsic translation inherits the depth net's metric scale (the spatial terms trade baseline
+against depth), and the depth inherits it from the ego-motion the temporal term is trained with.
+This measures both ends on a simulated bag (ground_truth.yaml, trajectory.csv, depth.npz): the
+depth net's median depth / true depth per camera, the pose net's rotation and direction of travel
+against the true ego-motion, and the temporal loss with the true depth scaled by s, under the true
+and under the predicted ego-motion. With the true ego-motion its minimum sits at s = 1; where the
+predicted ego-motion moves it, training pulls the depth (and with it every baseline) there.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from .calibrate import ingest_bag
+from .config import Config
+from .geometry import matrix_to_axis_angle
+from .groundtruth import read_ground_truth
+from .losses.view_synthesis import temporal_loss
+from .sample import collate
+from .trainer import Trainer
+
+SCALES = (0.92, 0.94, 0.96, 0.98, 1.0, 1.02, 1.04, 1.06, 1.08)
+
+
+def _base_poses(bag: Path) -> tuple[np.ndarray, np.ndarray]:
+    """trajectory.csv: stamps (T,) and T_world<-base_link (T, 4, 4) at the nominal frame times."""
+    rows = np.loadtxt(bag / 'trajectory.csv', delimiter=',', skiprows=1, ndmin=2)
+    T = np.tile(np.eye(4), (len(rows), 1, 1))
+    c, s = np.cos(rows[:, 3]), np.sin(rows[:, 3])
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, 0, 3], T[:, 1, 3] = rows[:, 1], rows[:, 2]
+    return rows[:, 0].astype(np.int64), T
+
+
+def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int = 3) -> dict:
+    """Figures as a dict (printed as they are measured); ``checkpoint`` a results checkpoint.pt."""
+    path = Path(bag)
+    for need in ('ground_truth.yaml', 'trajectory.csv', 'depth.npz'):
+        if not (path / need).exists():
+            raise FileNotFoundError(f'{path / need} missing: bench scale needs a simulated bag (sesc simulate --depth)')
+    ing = ingest_bag(bag, cfg, progress=False)
+    names = [c.name for c in ing.cfg.cameras]
+    trainer = Trainer(ing.cfg, names, ing.samples)
+    if checkpoint:
+        state = torch.load(checkpoint, map_location=trainer.device, weights_only=True)
+        trainer.model.load_state_dict(state['model'])
+    model = trainer.model.eval()
+    gt = read_ground_truth(path / 'ground_truth.yaml')
+    T_base_cam = {n: gt.camera(n).T_base_cam for n in names}
+    stamps, T_wb = _base_poses(path)
+    depth_file = np.load(path / 'depth.npz')
+    H, W = ing.cfg.model.height, ing.cfg.model.width
+    samples = [s for s in ing.samples[::every] if abs(s.speed) > 1.0]
+    if not samples:
+        raise ValueError(f'{bag}: no moving samples')
+    batch = collate(samples, trainer.device)
+    B, N = batch.size
+    true_P = np.zeros((B, N, 2, 4, 4))
+    depth = np.zeros((B, N, 1, H, W), np.float32)
+    for b, s in enumerate(samples):
+        f = int(np.argmin(np.abs(depth_file['stamps_ns'].min(1) - s.stamp_ns)))
+        k = int(np.clip(np.argmin(np.abs(stamps - s.stamp_ns)), 1, len(stamps) - 2))
+        for i, n in enumerate(names):
+            d = cv2.resize(depth_file[n][f].astype(np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
+            depth[b, i, 0] = np.where(d > 0, d, 1000.0)
+            world_cam = T_wb[k] @ T_base_cam[n]
+            for j, dk in enumerate((-1, 1)):
+                true_P[b, i, j] = np.linalg.inv(T_wb[k + dk] @ T_base_cam[n]) @ world_cam
+    true_P_t = torch.from_numpy(true_P).float().to(trainer.device)
+    depth_t = torch.from_numpy(depth).to(trainer.device)
+    result: dict = {'samples': B, 'cameras': {}}
+    with torch.no_grad():
+        P = model.predict_poses(batch)
+        pred = model.depth_net(batch.images.flatten(0, 1)[:, 1], model.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])[0]
+        pred = pred.reshape(B, N, 1, H, W)
+        angle = matrix_to_axis_angle(P[..., :3, :3].double()).norm(dim=-1)
+        true_angle = matrix_to_axis_angle(true_P_t[..., :3, :3].double()).norm(dim=-1)
+        cos = torch.nn.functional.cosine_similarity(P[..., :3, 3], true_P_t[..., :3, 3], dim=-1)
+        direction = torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
+        for i, n in enumerate(names):
+            valid = (depth_t[:, i] > 0.1) & (depth_t[:, i] < 200)
+            ratio = (pred[:, i][valid] / depth_t[:, i][valid]).median()
+            result['cameras'][n] = {
+                'depth_median_ratio': round(float(ratio), 4),
+                'rotation_deg_per_frame': round(math.degrees(float(angle[:, i].mean())), 4),
+                'true_rotation_deg_per_frame': round(math.degrees(float(true_angle[:, i].mean())), 4),
+                'direction_error_deg_median': round(float(direction[:, i].median()), 3)}
+        for label, motion in (('true ego-motion', true_P_t), ('pose net', P)):
+            losses = []
+            for s in SCALES:
+                total = sum(float(temporal_loss(batch.images[:, c, 1], [batch.images[:, c, 0], batch.images[:, c, 2]],
+                                                depth_t[:, c] * s, batch.K[:, c], [motion[:, c, 0], motion[:, c, 1]]))
+                            for c in range(N))
+                losses.append(total / N)
+            result[f'temporal_loss_vs_depth_scale ({label})'] = dict(zip(SCALES, losses, strict=True))
+            result[f'best_depth_scale ({label})'] = _parabola_min(SCALES, losses)
+    _print(result)
+    return result
+
+
+def _parabola_min(xs: tuple[float, ...], ys: list[float]) -> float:
+    """Minimum of a parabola through the lowest sample and its neighbours (sub-grid)."""
+    i = int(np.clip(np.argmin(ys), 1, len(xs) - 2))
+    a, b, _ = np.polyfit(xs[i - 1:i + 2], ys[i - 1:i + 2], 2)
+    return round(float(-b / (2 * a)) if a > 0 else float(xs[int(np.argmin(ys))]), 4)
+
+
+def _print(result: dict) -> None:
+    print(f'{result["samples"]} moving samples')
+    print(f'{"camera":<14}{"depth/true":>11}{"rot/frame":>11}{"true rot":>10}{"dir err":>9}')
+    for n, c in result['cameras'].items():
+        print(f'{n:<14}{c["depth_median_ratio"]:>11.4f}{c["rotation_deg_per_frame"]:>10.3f}d'
+              f'{c["true_rotation_deg_per_frame"]:>9.3f}d{c["direction_error_deg_median"]:>8.2f}d')
+    for label in ('true ego-motion', 'pose net'):
+        curve = result[f'temporal_loss_vs_depth_scale ({label})']
+        print(f'temporal loss, true depth x s, {label}: best s = {result[f"best_depth_scale ({label})"]:.3f}  (' +
+              ' '.join(f'{s:.2f}:{v:.4f}' for s, v in curve.items()) + ')')
