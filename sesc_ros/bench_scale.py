@@ -81,8 +81,12 @@ def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int
         P = model.predict_poses(batch)
         pred = model.depth_net(batch.images.flatten(0, 1)[:, 1], model.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])[0]
         pred = pred.reshape(B, N, 1, H, W)
-        angle = matrix_to_axis_angle(P[..., :3, :3].double()).norm(dim=-1)
-        true_angle = matrix_to_axis_angle(true_P_t[..., :3, :3].double()).norm(dim=-1)
+        rotvec = matrix_to_axis_angle(P[..., :3, :3].double())
+        true_rotvec = matrix_to_axis_angle(true_P_t[..., :3, :3].double())
+        angle, true_angle = rotvec.norm(dim=-1), true_rotvec.norm(dim=-1)
+        turning = true_angle > math.radians(0.2)  # the axis means little on straight road
+        axis = torch.rad2deg(torch.arccos(torch.nn.functional.cosine_similarity(rotvec, true_rotvec, dim=-1)
+                                          .clamp(-1, 1)))
         cos = torch.nn.functional.cosine_similarity(P[..., :3, 3], true_P_t[..., :3, 3], dim=-1)
         direction = torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
         for i, n in enumerate(names):
@@ -92,7 +96,9 @@ def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int
                 'depth_median_ratio': round(float(ratio), 4),
                 'rotation_deg_per_frame': round(math.degrees(float(angle[:, i].mean())), 4),
                 'true_rotation_deg_per_frame': round(math.degrees(float(true_angle[:, i].mean())), 4),
-                'direction_error_deg_median': round(float(direction[:, i].median()), 3)}
+                'direction_error_deg_median': round(float(direction[:, i].median()), 3),
+                'rotation_axis_error_deg_median': (round(float(axis[:, i][turning[:, i]].median()), 3)
+                                                   if turning[:, i].any() else None)}
         for label, motion in (('true ego-motion', true_P_t), ('pose net', P)):
             losses = []
             for s in SCALES:
@@ -115,10 +121,12 @@ def _parabola_min(xs: tuple[float, ...], ys: list[float]) -> float:
 
 def _print(result: dict) -> None:
     print(f'{result["samples"]} moving samples')
-    print(f'{"camera":<14}{"depth/true":>11}{"rot/frame":>11}{"true rot":>10}{"dir err":>9}')
+    print(f'{"camera":<14}{"depth/true":>11}{"rot/frame":>11}{"true rot":>10}{"dir err":>9}{"axis err":>10}')
     for n, c in result['cameras'].items():
+        axis = c['rotation_axis_error_deg_median']
         print(f'{n:<14}{c["depth_median_ratio"]:>11.4f}{c["rotation_deg_per_frame"]:>10.3f}d'
-              f'{c["true_rotation_deg_per_frame"]:>9.3f}d{c["direction_error_deg_median"]:>8.2f}d')
+              f'{c["true_rotation_deg_per_frame"]:>9.3f}d{c["direction_error_deg_median"]:>8.2f}d'
+              f'{axis if axis is not None else float("nan"):>9.2f}d')
     for label in ('true ego-motion', 'pose net'):
         curve = result[f'temporal_loss_vs_depth_scale ({label})']
         print(f'temporal loss, true depth x s, {label}: best s = {result[f"best_depth_scale ({label})"]:.3f}  (' +
