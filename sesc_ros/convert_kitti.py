@@ -96,8 +96,8 @@ def convert_kitti(drive_dir: str | Path, out: str | Path) -> Path:
         writer.write(tf, t0, ts.serialize_cdr(bm.tf_message(tfs), 'tf2_msgs/msg/TFMessage'))
         for f, stamp in zip(oxts_files, oxts_stamps, strict=True):
             v = np.array(f.read_text().split(), float)
-            vf, vl, vu, wu = v[8], v[9], v[10], v[22]
-            msg = bm.odometry_msg(stamp, np.eye(4), (vf, vl, vu), (0.0, 0.0, wu))
+            # OXTS velocities and angular rates in the IMU frame (x forward, y left, z up = base_link)
+            msg = bm.odometry_msg(stamp, np.eye(4), tuple(v[8:11]), tuple(v[20:23]))
             writer.write(odom, stamp, ts.serialize_cdr(msg, 'nav_msgs/msg/Odometry'))
         for i in range(n):
             for c in CAMERAS:

@@ -160,12 +160,12 @@ def make_node_class():
 
         def _on_velocity(self, msg) -> None:
             try:
-                v, w = decode_velocity(msg, self.cfg.odometry_type)
+                v, w, tilt = decode_velocity(msg, self.cfg.odometry_type)
             except DecodeError as exc:
                 self.pipeline.drop(exc.reason)
                 return
             self.last_velocity = (v, time.monotonic())
-            self.pipeline.add_velocity(stamp_ns(msg), v, w)
+            self.pipeline.add_velocity(stamp_ns(msg), v, w, tilt)
 
         # ---- outputs ----------------------------------------------------------------------------
         def _transforms(self, snap) -> list:

@@ -51,3 +51,37 @@ def test_prior_odometry_and_samples_from_the_converted_bag(kitti_bag):
     assert s.images.shape == (2, 3, 96, 320, 3)
     assert s.K[0, 0, 0] == pytest.approx(721.5377 * 320 / 1242, rel=1e-6)
     assert s.dist[0, 0] == pytest.approx(np.mean(vf[:2]) * 0.1037, rel=0.05)  # |v| dt from the stamps
+
+
+def _attitude(values: np.ndarray) -> np.ndarray:
+    """OXTS roll, pitch, yaw -> R_world<-imu (KITTI's convention: Rz(yaw) Ry(pitch) Rx(roll))."""
+    r, p, y = values[3:6]
+    Rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    Ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    Rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def test_turn_per_frame_matches_the_real_imu_attitude(kitti_bag):
+    """The angle a camera turns between frames (the pose net's rotation with rotation_from_odometry)
+    integrated from the OXTS angular rates, roll and pitch included, against the change of the
+    OXTS attitude: on this near-straight real drive roll and pitch are as large as the yaw."""
+    cfg = load_config(None, ['model.height=96', 'model.width=320', 'ingest.max_gap_factor=3.0'])
+    samples = []
+    with open_bag(kitti_bag) as reader:
+        replay(reader, cfg, resolve_cameras(reader, cfg), samples.append)
+    oxts = [np.array((DRIVE / 'oxts' / 'data' / f'{i:010d}.txt').read_text().split(), float) for i in range(7)]
+    R = [_attitude(v) for v in oxts]
+    dt = 0.1037
+    err_all, err_yaw = [], []
+    for i, s in enumerate(samples):  # sample i: frames i, i+1, i+2
+        for k in range(2):
+            a, b = i + k, i + k + 1
+            dR = R[a].T @ R[b]
+            attitude = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+            yaw_only = np.degrees(abs(oxts[a][22] + oxts[b][22]) / 2 * dt)
+            err_all.append(abs(np.degrees(s.turn[0, k]) - attitude))
+            err_yaw.append(abs(yaw_only - attitude))
+    # the rates come at the frame rate only (10 Hz), so the integral is coarse: within 0.06 deg
+    assert max(err_all) < 0.06, err_all
+    assert np.mean(err_all) < 0.7 * np.mean(err_yaw), (err_all, err_yaw)

@@ -240,8 +240,8 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
                     if conn.msgtype not in VELOCITY_TYPES:
                         raise BagError(f'odometry_topic: {conn.topic} has type {conn.msgtype}, '
                                        f'expected one of {VELOCITY_TYPES}')
-                    v, w = decode_velocity(msg, conn.msgtype)
-                    pipeline.add_velocity(stamp_ns(msg), v, w)
+                    v, w, tilt = decode_velocity(msg, conn.msgtype)
+                    pipeline.add_velocity(stamp_ns(msg), v, w, tilt)
                 elif kind == 'info':
                     if name not in preparers:
                         intr = cams.camera_info[name] = decode_camera_info(msg)

@@ -156,12 +156,14 @@ class ImagePreparer:
         return img
 
 
-def decode_velocity(msg, msgtype: str) -> tuple[float, float]:
-    """Odometry (twist in child frame) or TwistStamped -> (forward speed m/s, yaw rate rad/s)."""
+def decode_velocity(msg, msgtype: str) -> tuple[float, float, tuple[float, float]]:
+    """Odometry (twist in child frame) or TwistStamped -> (forward speed m/s, yaw rate rad/s,
+    (roll rate, pitch rate) rad/s; zeros from sources that give only the yaw rate)."""
     twist = msg.twist.twist if msgtype.endswith('Odometry') else msg.twist
     lin = np.array([twist.linear.x, twist.linear.y, twist.linear.z], float)
     v = float(np.linalg.norm(lin)) * (-1.0 if lin[0] < 0 else 1.0)
     w = float(twist.angular.z)
-    if not (np.isfinite(v) and np.isfinite(w)):
-        raise DecodeError(f'non-finite velocity ({v}, {w})', reason='bad_velocity')
-    return v, w
+    tilt = (float(twist.angular.x), float(twist.angular.y))
+    if not (np.isfinite(v) and np.isfinite(w) and np.isfinite(tilt).all()):
+        raise DecodeError(f'non-finite velocity ({v}, {w}, {tilt})', reason='bad_velocity')
+    return v, w, tilt

@@ -54,25 +54,26 @@ class _RigFrame:
 
 
 class VelocityBuffer:
-    """Time-sorted (stamp, speed, yaw rate) with interpolation and distance integration."""
+    """Time-sorted (stamp, speed, angular rates) with interpolation, distance and turn integration."""
 
     def __init__(self, max_len: int = 100_000) -> None:
         self.t: list[int] = []
         self.v: list[float] = []
         self.w: list[float] = []
+        self.wx: list[float] = []  # roll and pitch rates: zero unless the source gives them (IMU)
+        self.wy: list[float] = []
         self.max_len = max_len
-        self.gives_yaw_rate = False  # a source that never fills twist.angular.z reports exactly 0.0
+        self.gives_yaw_rate = False  # a source that never fills twist.angular reports exactly 0.0
 
-    def add(self, stamp: int, v: float, w: float) -> None:
+    def add(self, stamp: int, v: float, w: float, tilt: tuple[float, float] = (0.0, 0.0)) -> None:
         i = bisect.bisect(self.t, stamp)
         if i > 0 and self.t[i - 1] == stamp:
             return
-        self.t.insert(i, stamp)
-        self.v.insert(i, v)
-        self.w.insert(i, w)
+        for values, x in ((self.t, stamp), (self.v, v), (self.w, w), (self.wx, tilt[0]), (self.wy, tilt[1])):
+            values.insert(i, x)
         self.gives_yaw_rate = self.gives_yaw_rate or w != 0.0
         if len(self.t) > self.max_len:
-            del self.t[0], self.v[0], self.w[0]
+            del self.t[0], self.v[0], self.w[0], self.wx[0], self.wy[0]
 
     @property
     def latest(self) -> int:
@@ -97,8 +98,9 @@ class VelocityBuffer:
         return self._integral(self.v, a, b, absolute=True)
 
     def turn(self, a: int, b: int) -> float:
-        """Radians turned between stamps a and b (|yaw rate integrated|)."""
-        return abs(self._integral(self.w, a, b, absolute=False))
+        """Radians turned between stamps a and b: |angular rates integrated| (small-angle: the rates
+        of one frame interval commute), roll and pitch included where the source gives them."""
+        return float(np.linalg.norm([self._integral(x, a, b, absolute=False) for x in (self.wx, self.wy, self.w)]))
 
 
 class IngestPipeline:
@@ -131,12 +133,13 @@ class IngestPipeline:
             self.stats.dropped[reason] += n
 
     # ---- inputs ---------------------------------------------------------------------------------
-    def add_velocity(self, stamp: int, v: float, w: float) -> None:
+    def add_velocity(self, stamp: int, v: float, w: float, tilt: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Speed, yaw rate and (roll rate, pitch rate) in the vehicle frame at ``stamp``."""
         with self._lock:
-            if not (np.isfinite(v) and np.isfinite(w)):
+            if not (np.isfinite(v) and np.isfinite(w) and np.isfinite(tilt).all()):
                 self.stats.dropped['bad_velocity'] += 1
                 return
-            self.velocity.add(stamp, v, w)
+            self.velocity.add(stamp, v, w, tilt)
             self.stats.velocities += 1
             self._flush_waiting(final=False)
 
