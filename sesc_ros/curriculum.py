@@ -37,6 +37,7 @@ STAGES: tuple[Stage, ...] = (
           'adam', StageConfig('end_to_end', steps=300, lr_nets=1e-5, lr_extrinsics=1e-4)),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
+SCHEDULES = ('constant', 'cosine')
 
 
 def build_curriculum(train: TrainConfig) -> list[Stage]:
@@ -54,8 +55,12 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             stage = replace(stage, train_extrinsics=False, losses=stage.losses - {'spatial', 'pose_consistency'})
         over = train.stages.get(stage.name)
         settings = stage.settings
+        schedule = stage.schedule
         if over is not None:
-            changes = {k: v for k, v in over.__dict__.items() if k != 'name' and v}
+            changes = {k: v for k, v in over.__dict__.items() if k not in ('name', 'schedule') and v}
             settings = replace(settings, **changes)
-        out.append(replace(stage, settings=settings))
+            if over.schedule and over.schedule not in SCHEDULES:
+                raise ValueError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')
+            schedule = over.schedule or schedule
+        out.append(replace(stage, settings=settings, schedule=schedule))
     return out

@@ -48,6 +48,21 @@ def test_frozen_modules_change_no_parameter_and_no_batchnorm_statistic(tiny_conf
     assert torch.equal(after['intrinsics_delta'], torch.zeros(3, 4))  # SESC(I) off: CameraInfo as is
 
 
+def test_a_stage_schedule_override_decays_the_rates_and_bad_names_are_refused(tiny_config):
+    import pytest
+
+    stages = {**SHORT, 'extrinsics': {'steps': 4, 'schedule': 'cosine'}}
+    tr = _trainer(tiny_config, stages=stages, skip_stages=['monodepth', 'rotation'])
+    rates = []
+    while tr.stage.name == 'extrinsics':
+        tr.step()
+        if tr.optimizer is not None:  # None once the stage has ended
+            rates.append(max(g['lr'] for g in tr.optimizer.param_groups))
+    assert len(rates) == 3 and rates == sorted(rates, reverse=True) and rates[-1] < 0.6 * rates[0]
+    with pytest.raises(ValueError, match='schedule'):
+        _trainer(tiny_config, stages={**SHORT, 'extrinsics': {'schedule': 'linear'}})
+
+
 def test_learned_intrinsics_train_in_every_stage_but_rotation(tiny_config):
     tr = _trainer(tiny_config, learn_intrinsics=True)
     seen = [_state(tr)['intrinsics_delta']]
