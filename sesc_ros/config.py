@@ -96,7 +96,9 @@ class TrainConfig:
     sequence_residual_weight: float = 1e-3  # penalty per rad^2 / m^2 of residual
     rotation_from_odometry: bool = True    # set each camera's predicted rotation angle to the odometry's yaw
                                            # turned between the frames (the angle is the same for every rigid
-                                           # camera); off, or odometry without a yaw rate: the paper's pose net
+                                           # camera); off, or odometry without a yaw rate: the paper's pose net.
+                                           # Not in a stage 1 from scratch: with its angle fixed, a new net
+                                           # cannot learn which way it turns (it keeps one axis for both)
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see Trainer._guard_rotation_fit)
 

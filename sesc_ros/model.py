@@ -78,6 +78,9 @@ class SescModel(nn.Module):
         self.cfg = cfg
         self.depth_net = DepthNet(cfg.model)
         self.pose_net = PoseNet(cfg.model)
+        # the rotation's angle from the odometry (train.rotation_from_odometry); the trainer switches it
+        # off while a stage 1 from scratch learns which way the net's rotation turns
+        self.rotation_from_odometry = cfg.train.rotation_from_odometry
         # Per-camera translation bias in the pose output (metres before velocity scaling). A symmetric
         # rig (front/back, left/right) otherwise sits at a saddle where the shared net predicts one
         # constant direction for every camera; the bias lets each camera learn its mean direction of
@@ -133,7 +136,7 @@ class SescModel(nn.Module):
         aa, t = self.pose_net(earlier, later)
         t = t + self.pose_bias.repeat(B, 1).repeat(2, 1)  # rows ordered (context, sample, camera)
         dist = torch.cat([batch.dist[..., 0].reshape(-1), batch.dist[..., 1].reshape(-1)])
-        if self.cfg.train.rotation_from_odometry and batch.turn is not None:
+        if self.rotation_from_odometry and batch.turn is not None:
             turn = torch.cat([batch.turn[..., 0].reshape(-1), batch.turn[..., 1].reshape(-1)])
             known = batch.has_turn[:, None].expand(B, N).reshape(-1).repeat(2)
             aa = torch.where(known[:, None], scale_rotation(aa, turn), aa)

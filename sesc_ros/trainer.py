@@ -127,6 +127,8 @@ class Trainer:
 
     def _configure(self, stage: Stage) -> None:
         m = self.model
+        m.rotation_from_odometry = self.cfg.train.rotation_from_odometry and not (
+            stage.name == 'monodepth' and not self.cfg.train.init_checkpoint)
         for module, train in ((m.depth_net, stage.train_depth), (m.pose_net, stage.train_pose)):
             module.train(train)  # frozen: BatchNorm in eval mode, no optimiser
             for p in module.parameters():

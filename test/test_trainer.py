@@ -63,6 +63,26 @@ def test_a_stage_schedule_override_decays_the_rates_and_bad_names_are_refused(ti
         _trainer(tiny_config, stages={**SHORT, 'extrinsics': {'schedule': 'linear'}})
 
 
+def test_rotation_angle_from_odometry_except_in_a_stage_1_from_scratch(tiny_config, tmp_path):
+    """Measured: a net pretrained from scratch with its angle fixed kept one rotation axis for left
+    and right turns (yaw gain 0.33); so stage 1 from scratch predicts the angle, as in the paper."""
+    def angle_source(tr):
+        used = {}
+        while not tr.finished:
+            name = tr.stage.name
+            tr.step()
+            used.setdefault(name, tr.model.rotation_from_odometry)
+        return used
+
+    scratch = angle_source(_trainer(tiny_config))
+    assert scratch == {'monodepth': False, 'rotation': True, 'extrinsics': True, 'end_to_end': True}
+    _trainer(tiny_config).save_networks(tmp_path / 'nets.pt')
+    tuned = angle_source(_trainer(tiny_config, init_checkpoint=str(tmp_path / 'nets.pt')))
+    assert all(tuned.values())
+    off = angle_source(_trainer(tiny_config, rotation_from_odometry=False))
+    assert not any(off.values())
+
+
 def test_learned_intrinsics_train_in_every_stage_but_rotation(tiny_config):
     tr = _trainer(tiny_config, learn_intrinsics=True)
     seen = [_state(tr)['intrinsics_delta']]
