@@ -193,8 +193,9 @@ class Trainer:
         The fit always lowers the loss, even on an untrained pose net (seen: a stereo rig went
         1.8 -> 14.6 deg after 5 stage-1 steps; its ego-motion barely rotates, so roll about the
         direction of travel is free). All cameras keep their start when the reference's
-        ego-rotation is far below the odometry's yaw (the net is blind to turning) or below
-        MIN_EGO_ROTATION_DEG per frame (nothing determines roll); a camera keeps its start when
+        ego-rotation follows less than half of the odometry's turning with one consistent axis
+        (``yaw_gain``: the net is blind to turning, or has the odometry's angle but not the axis) or
+        is below MIN_EGO_ROTATION_DEG per frame (nothing determines roll); a camera keeps its start when
         its direction of travel misses the reference's by more than any rigid rig allows.
         """
         rig, ref = self.model.rig, self.model.ref_index
