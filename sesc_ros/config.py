@@ -94,9 +94,9 @@ class TrainConfig:
     lr_intrinsics: float = 1e-3            # Adam rate on (log fx, log fy, cx / W, cy / H) corrections
     sequence_residuals: bool = False       # one shared rig + a small residual per bag (sesc calibrate BAG BAG ...)
     sequence_residual_weight: float = 1e-3  # penalty per rad^2 / m^2 of residual
-    rotation_from_odometry: bool = True    # set each camera's predicted rotation angle to the odometry's yaw
-                                           # turned between the frames (the angle is the same for every rigid
-                                           # camera); off, or odometry without a yaw rate: the paper's pose net.
+    rotation_from_odometry: bool = True    # set each camera's predicted rotation angle to the angle the odometry
+                                           # turned between the frames (yaw; roll and pitch where given; the same
+                                           # for every rigid camera); off, or no yaw rate: the paper's pose net.
                                            # Not in a stage 1 from scratch: with its angle fixed, a new net
                                            # cannot learn which way it turns (it keeps one axis for both)
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion

@@ -20,20 +20,24 @@ from .rig import LearnableRig
 from .sample import Batch
 
 
-def scale_translation(t: Tensor, dist: Tensor, eps: float = 1e-6) -> Tensor:
-    """Velocity scaling: keep the direction, set the length to the metric distance travelled.
-    ``|t|`` is not detached, so only the direction receives gradient."""
-    return t * (dist / (t.norm(dim=-1) + eps))[..., None]
+def _with_length(v: Tensor, length: Tensor, eps: float = 1e-6) -> Tensor:
+    """``v`` (..., 3) rescaled to ``length`` (...); ``|v|`` is not detached, so only the direction
+    receives gradient."""
+    return v * (length / (v.norm(dim=-1) + eps))[..., None]
 
 
-def scale_rotation(aa: Tensor, turn: Tensor, eps: float = 1e-6) -> Tensor:
-    """Odometry scaling of an axis-angle rotation: keep the axis, set the angle to the yaw turned.
+def scale_translation(t: Tensor, dist: Tensor) -> Tensor:
+    """Velocity scaling: keep the direction, set the length to the metric distance travelled."""
+    return _with_length(t, dist)
+
+
+def scale_rotation(aa: Tensor, turn: Tensor) -> Tensor:
+    """Odometry scaling of an axis-angle rotation: keep the axis, set the angle to the angle turned.
 
     A rigid camera turns by the same angle as the vehicle, whatever its mounting; only the axis
-    (the vehicle's up axis seen from the camera) is left to the pose net, as the translation's
-    direction is by velocity scaling. Assumes the vehicle's rotation is mostly yaw.
+    is left to the pose net, as the translation's direction is by velocity scaling.
     """
-    return aa * (turn / (aa.norm(dim=-1) + eps))[..., None]
+    return _with_length(aa, turn)
 
 
 def load_mask(path: str, width: int, height: int, what: str) -> np.ndarray:

@@ -19,7 +19,7 @@ class Sample:
     yaw_rate: float        # rad/s at t (0 when odometry does not give it)
     sequence: int = 0      # which drive / bag it came from (per-sequence residuals)
     turn: np.ndarray | None = None  # (N, 2) radians turned over [t-1, t] and [t, t+1] (|integral of the
-    #                                 yaw rate| between the stamps); None when the odometry gives no yaw rate
+    #                                 angular rates| between the stamps); None when the odometry gives none
 
     @property
     def nbytes(self) -> int:
@@ -36,7 +36,7 @@ class Batch:
     yaw_rate: Tensor       # (B,)
     sequence: Tensor       # (B,) int64
     turn: Tensor | None = None      # (B, N, 2) radians turned (0 where unknown)
-    has_turn: Tensor | None = None  # (B,) bool: the sample's odometry gives a yaw rate
+    has_turn: Tensor | None = None  # (B,) bool: the sample's odometry gives angular rates
 
     @property
     def size(self) -> tuple[int, int]:

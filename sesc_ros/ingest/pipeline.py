@@ -237,14 +237,13 @@ class IngestPipeline:
         if v < 0 and not self.cfg.allow_reverse:
             self.stats.dropped['reversing'] += 1
             return
-        dist = np.array([[self.velocity.distance(int(prev.stamps[i]), int(cur.stamps[i])),
-                          self.velocity.distance(int(cur.stamps[i]), int(nxt.stamps[i]))]
-                         for i in range(len(self.names))])
-        turn = None
-        if self.velocity.gives_yaw_rate:
-            turn = np.array([[self.velocity.turn(int(prev.stamps[i]), int(cur.stamps[i])),
-                              self.velocity.turn(int(cur.stamps[i]), int(nxt.stamps[i]))]
-                             for i in range(len(self.names))])
+        def per_interval(integral: Callable[[int, int], float]) -> np.ndarray:
+            """(N, 2): each camera's [t-1, t] and [t, t+1], between its own stamps."""
+            return np.array([[integral(int(prev.stamps[i]), int(cur.stamps[i])),
+                              integral(int(cur.stamps[i]), int(nxt.stamps[i]))] for i in range(len(self.names))])
+
+        dist = per_interval(self.velocity.distance)
+        turn = per_interval(self.velocity.turn) if self.velocity.gives_yaw_rate else None
         images = np.stack([np.stack([prev.images[i], cur.images[i], nxt.images[i]])
                            for i in range(len(self.names))])
         K = np.stack([self.K[n] for n in self.names])
