@@ -40,6 +40,9 @@ class IngestConfig:
     prior_file: str = ''                   # start from this calibration.yaml / results folder instead
                                            # (e.g. the rig's last calibration; the live node's only prior)
     max_buffer_mb: float = 512.0           # live node: sample-buffer ceiling (oldest dropped first)
+    lever_arm: bool = True                 # scale each camera's translation by the distance it travels
+                                           # (vehicle speed + turn x its /tf_static position in the
+                                           # odometry's frame); false or no /tf_static: the vehicle's
 
 
 @dataclass

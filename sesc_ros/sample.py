@@ -13,7 +13,7 @@ from torch import Tensor
 class Sample:
     images: np.ndarray     # (N, 3, H, W, 3) uint8 RGB, frames ordered t-1, t, t+1
     K: np.ndarray          # (N, 3, 3) intrinsics at the training resolution
-    dist: np.ndarray       # (N, 2) metres travelled over [t-1, t] and [t, t+1] (|v| dt from stamps)
+    dist: np.ndarray       # (N, 2) metres each camera travelled over [t-1, t] and [t, t+1] (from stamps)
     stamp_ns: int          # header stamp of the reference camera at t
     speed: float           # m/s at t (signed)
     yaw_rate: float        # rad/s at t (0 when odometry does not give it)

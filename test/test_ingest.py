@@ -9,6 +9,7 @@ from bagtools import START, drive_messages, write_bag
 
 from sesc_ros import bag_messages as bm
 from sesc_ros.config import load_config
+from sesc_ros.groundtruth import read_ground_truth
 from sesc_ros.ingest.bag_source import BagError, open_bag, replay, resolve_cameras
 from sesc_ros.ingest.decode import ImagePreparer, decode_camera_info, decode_compressed, decode_image
 from sesc_ros.ingest.pipeline import IngestPipeline
@@ -204,3 +205,60 @@ def test_ros1_bag_gives_the_same_samples_as_its_rosbag2_source(tmp_path):
     s1, _ = _samples(dst, cfg)
     assert len(s1) == len(s2) > 0
     assert all(np.array_equal(a.images, b.images) and a.stamp_ns == b.stamp_ns for a, b in zip(s1, s2, strict=True))
+
+
+@pytest.mark.parametrize('yaw_rate', [0.3, -0.3])
+def test_each_camera_is_scaled_to_the_distance_it_travels_itself(yaw_rate):
+    """In a turn a camera on the inside travels less than the vehicle, one on the outside more, one
+    ahead a little more (sideways swing): the turn's lever arm, from the cameras' positions."""
+    got = []
+    K = {n: np.eye(3) for n in 'abc'}
+    levers = {'a': np.zeros(3), 'b': np.array([0.0, 1.0, 0.0]), 'c': np.array([2.0, 0.0, 0.0])}
+    pipe = IngestPipeline(['a', 'b', 'c'], 'a', load_config().ingest, got.append, K, levers=levers)
+    img = np.zeros((4, 4, 3), np.uint8)
+    for j in range(40):
+        pipe.add_velocity(START - 10**8 + j * 2 * 10**7, 5.0, yaw_rate)
+    for i in range(4):
+        for n in 'abc':
+            pipe.add_image(n, START + i * 10**8, img)
+    pipe.finish()
+    assert got
+    turned = yaw_rate * 0.1  # rad per frame; positive = turning left, towards camera b
+    assert got[0].dist[0] == pytest.approx([0.5, 0.5], rel=1e-6)
+    assert got[0].dist[1] == pytest.approx([0.5 - turned, 0.5 - turned], rel=1e-6)
+    assert got[0].dist[2] == pytest.approx([math.hypot(0.5, 2 * turned)] * 2, rel=1e-6)
+
+
+def test_bag_cameras_get_their_own_distance_from_tf_static(tmp_path):
+    """Simulated ddad6 drive: the odometry's child frame is the /tf_static root, so every camera's
+    scaling uses its mounting; its per-frame distances then match the true camera steps, where the
+    vehicle's distance misses the side cameras' by the turn's lever arm."""
+    bag = simulate(SimConfig(rig='ddad6', width=48, height=32, seconds=6.0, workers=1, seed=3,
+                             speed_noise_std=0.0, stamp_jitter_ms=0.0, parked_cars=False), tmp_path / 'd',
+                   progress=False)
+    rows = np.loadtxt(bag / 'trajectory.csv', delimiter=',', skiprows=1)
+    gt = read_ground_truth(bag / 'ground_truth.yaml')
+    errors = {}
+    for lever_arm in (True, False):
+        cfg = load_config()
+        cfg.odometry_topic = '/odom'
+        cfg.ingest.lever_arm = lever_arm
+        with open_bag(bag) as reader:
+            cams = resolve_cameras(reader, cfg)
+            samples = []
+            replay(reader, cfg, cams, samples.append)
+        names = [c.name for c in cams.cameras]
+        assert bool(cams.levers) == lever_arm
+        if lever_arm:
+            for n in names:
+                assert cams.levers[n] == pytest.approx(gt.camera(n).T_base_cam[:3, 3], abs=1e-6)
+        err = []
+        for s in samples:
+            k = int(np.argmin(np.abs(rows[:, 0] - s.stamp_ns)))
+            c, si = np.cos(rows[k - 1:k + 2, 3]), np.sin(rows[k - 1:k + 2, 3])
+            for i, n in enumerate(names):  # camera positions in the world at frames t-1, t, t+1
+                p = gt.camera(n).T_base_cam[:3, 3]
+                xy = rows[k - 1:k + 2, 1:3] + np.stack([c * p[0] - si * p[1], si * p[0] + c * p[1]], 1)
+                err.append(np.abs(s.dist[i] - np.linalg.norm(np.diff(xy, axis=0), axis=1)))
+        errors[lever_arm] = np.concatenate(err)
+    assert errors[True].max() < 1e-3 and errors[False].max() > 1e-2  # 0.1 mm vs 35 mm (seed 3)

@@ -118,6 +118,8 @@ class BagCameras:
     T_base_cam: dict[str, np.ndarray] = field(default_factory=dict)  # from /tf_static, when present
     base_frame: str = ''
     camera_info: dict[str, Intrinsics] = field(default_factory=dict)  # filled by replay()
+    levers: dict[str, np.ndarray] = field(default_factory=dict)  # camera positions in the odometry's frame
+    lever_note: str = ''  # where the velocity scaling's per-camera distances come from (for reports)
 
     def prior_extrinsics(self) -> dict[str, np.ndarray] | None:
         if len(self.T_base_cam) != len(self.cameras):
@@ -172,7 +174,30 @@ def resolve_cameras(reader: AnyReader, cfg: Config) -> BagCameras:
         raise BagError(f'reference: {reference!r} is not one of {[c.name for c in cams]}')
     if not any(c.neighbors for c in cams):
         _auto_neighbors(reader, cams, T_base)
-    return BagCameras(cams, reference, T_base, roots.pop() if len(roots) == 1 else '')
+    root = roots.pop() if len(roots) == 1 else ''
+    levers, note = _odometry_levers(reader, cfg, edges, T_base if len(T_base) == len(cams) else {}, root)
+    return BagCameras(cams, reference, T_base, root, levers=levers, lever_note=note)
+
+
+def _odometry_levers(reader: AnyReader, cfg: Config, edges: dict[str, tuple[str, np.ndarray]],
+                     T_base: dict[str, np.ndarray], root: str) -> tuple[dict[str, np.ndarray], str]:
+    """Each camera's position in the frame the odometry's twist is given in (Odometry: its child
+    frame; TwistStamped: its header frame), when /tf_static connects them; else none."""
+    fallback = 'velocity scaling: the vehicle\'s distance for every camera'
+    if not cfg.ingest.lever_arm:
+        return {}, fallback + ' (ingest.lever_arm is false)'
+    if not T_base:
+        return {}, fallback + ' (no /tf_static mounting of every camera)'
+    first = _first_message(reader, cfg.odometry_topic)
+    frame = getattr(first, 'child_frame_id', '') or getattr(getattr(first, 'header', None), 'frame_id', '')
+    if not frame:
+        return {}, fallback + ' (the odometry names no frame)'
+    found = (root, np.eye(4)) if frame == root else frame_in_root(edges, frame)
+    if found is None or found[0] != root:
+        return {}, fallback + f' (odometry frame {frame!r} is not in the cameras\' /tf_static tree)'
+    T_odom_root = np.linalg.inv(found[1])
+    levers = {n: (T_odom_root @ T)[:3, 3] for n, T in T_base.items()}
+    return levers, f'velocity scaling: each camera\'s own distance (its /tf_static position in {frame!r})'
 
 
 def _most_forward(cams: list[CameraConfig], T_base: dict[str, np.ndarray]) -> str:
@@ -207,7 +232,7 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
            progress: Callable[[int, int], None] | None = None) -> IngestStats:
     """Every message of the bag in log-time order through the shared ingest pipeline."""
     names = [c.name for c in cams.cameras]
-    pipeline = IngestPipeline(names, cams.reference, cfg.ingest, sink)
+    pipeline = IngestPipeline(names, cams.reference, cfg.ingest, sink, levers=cams.levers)
     by_topic: dict[str, tuple[str, str]] = {}
     for c in cams.cameras:
         by_topic[c.image_topic] = ('image', c.name)

@@ -93,9 +93,16 @@ class VelocityBuffer:
         vs = np.interp(ts, self.t, values)
         return float(np.trapezoid(np.abs(vs) if absolute else vs, ts) * 1e-9)
 
-    def distance(self, a: int, b: int) -> float:
-        """Metres travelled between stamps a and b (|v| integrated)."""
-        return self._integral(self.v, a, b, absolute=True)
+    def distance(self, a: int, b: int, lever: np.ndarray | None = None) -> float:
+        """Metres travelled between stamps a and b: |v| integrated, or, with ``lever`` (3,), by a point
+        mounted there in the odometry's frame (a camera): the vehicle's displacement plus the turn's
+        lever arm ``theta x lever``, to first order in the angle turned. Over a frame in which the
+        vehicle turns 1 deg, a camera 0.85 m to its side travels 1.5 cm more or less than it does."""
+        if lever is None:
+            return self._integral(self.v, a, b, absolute=True)
+        forward = self._integral(self.v, a, b, absolute=False)
+        theta = [self._integral(x, a, b, absolute=False) for x in (self.wx, self.wy, self.w)]
+        return float(np.linalg.norm(np.array([forward, 0.0, 0.0]) + np.cross(theta, lever)))
 
     def turn(self, a: int, b: int) -> float:
         """Radians turned between stamps a and b: |angular rates integrated| (small-angle: the rates
@@ -107,8 +114,12 @@ class IngestPipeline:
     """Thread-safe: camera callbacks and the velocity callback may run on different threads."""
 
     def __init__(self, names: list[str], reference: str, cfg: IngestConfig,
-                 sink: Callable[[Sample], None], intrinsics: dict[str, np.ndarray] | None = None) -> None:
+                 sink: Callable[[Sample], None], intrinsics: dict[str, np.ndarray] | None = None,
+                 levers: dict[str, np.ndarray] | None = None) -> None:
+        """``levers``: each camera's position in the odometry's frame (from /tf_static), so that every
+        camera's translation is scaled to the distance it travels itself; without them, the vehicle's."""
         self.names, self.cfg, self.sink = list(names), cfg, sink
+        self.levers = [np.asarray(levers[n], float) if levers and n in levers else None for n in self.names]
         self.ref = self.names.index(reference)
         self.K: dict[str, np.ndarray] = dict(intrinsics or {})
         self.stats = IngestStats()
@@ -237,13 +248,13 @@ class IngestPipeline:
         if v < 0 and not self.cfg.allow_reverse:
             self.stats.dropped['reversing'] += 1
             return
-        def per_interval(integral: Callable[[int, int], float]) -> np.ndarray:
-            """(N, 2): each camera's [t-1, t] and [t, t+1], between its own stamps."""
-            return np.array([[integral(int(prev.stamps[i]), int(cur.stamps[i])),
-                              integral(int(cur.stamps[i]), int(nxt.stamps[i]))] for i in range(len(self.names))])
+        def per_interval(integral: Callable[[int, int, int], float]) -> np.ndarray:
+            """(N, 2): camera i's [t-1, t] and [t, t+1], between its own stamps."""
+            return np.array([[integral(i, int(prev.stamps[i]), int(cur.stamps[i])),
+                              integral(i, int(cur.stamps[i]), int(nxt.stamps[i]))] for i in range(len(self.names))])
 
-        dist = per_interval(self.velocity.distance)
-        turn = per_interval(self.velocity.turn) if self.velocity.gives_yaw_rate else None
+        dist = per_interval(lambda i, a, b: self.velocity.distance(a, b, self.levers[i]))
+        turn = per_interval(lambda i, a, b: self.velocity.turn(a, b)) if self.velocity.gives_yaw_rate else None
         images = np.stack([np.stack([prev.images[i], cur.images[i], nxt.images[i]])
                            for i in range(len(self.names))])
         K = np.stack([self.K[n] for n in self.names])
