@@ -51,9 +51,11 @@ def ingest_bag(bag: str | Path, cfg: Config, progress: bool = True) -> IngestedB
     return IngestedBag(resolved, cams, samples, stats, time.perf_counter() - t0)
 
 
-def describe_ingest(stats: IngestStats) -> str:
-    d = stats.as_dict()
+def describe_ingest(ing: IngestedBag) -> str:
+    d = ing.stats.as_dict()
     lines = [f'{d["rig_frames"]} rig frames, {d["samples"]} training samples, {d["velocities"]} velocity messages']
+    if ing.cams.lever_note:
+        lines.append(ing.cams.lever_note)
     for reason, n in sorted(d['dropped'].items()):
         if n:
             lines.append(f'  dropped {n:5d}: {reason} ({DROP_REASONS.get(reason, reason)})')
@@ -117,7 +119,7 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
     ings = []
     for b in bags:
         ings.append(ingest_bag(b, cfg, progress))
-        print(describe_ingest(ings[-1].stats), file=sys.stderr)
+        print(describe_ingest(ings[-1]), file=sys.stderr)
     ing = ings[0]
     names = [c.name for c in ing.cfg.cameras]
     for b, other in zip(bags[1:], ings[1:], strict=True):
@@ -217,7 +219,7 @@ def pretrain(bags: list[str], cfg: Config, out: str | Path, steps: int, progress
     first: IngestedBag | None = None
     for bag in bags:
         ing = ingest_bag(bag, cfg, progress)
-        print(describe_ingest(ing.stats), file=sys.stderr)
+        print(describe_ingest(ing), file=sys.stderr)
         if first is None:
             first = ing
         elif [c.name for c in ing.cfg.cameras] != [c.name for c in first.cfg.cameras]:
