@@ -99,8 +99,13 @@ def _run_variant(ing, cfg: Config, prior, skip: list[str], gt) -> dict:
             errs = extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), run_cfg.reference_name)
             rows.append((trainer.stages[current].name, *mean_errors(errs), time.perf_counter() - t0))
             current = trainer.stage_index
-    final = extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), run_cfg.reference_name)
+    E = trainer.snapshot().extrinsics
+    final = extrinsic_errors(E, gt.extrinsics(), run_cfg.reference_name)
+    # where each camera ended, as its position in the reference frame against the truth's (metres)
+    offsets = {n: (np.linalg.inv(E[n])[:3, 3] - np.linalg.inv(G)[:3, 3]).tolist()
+               for n, G in gt.extrinsics().items() if n != run_cfg.reference_name}
     return {'stages': rows, 'final': [(e.name, e.translation_m, e.rotation_deg) for e in final],
+            'position_error_in_ref': offsets,
             'seconds': time.perf_counter() - t0, 'steps': trainer.global_step, 'samples_seen': trainer.samples_seen,
             'trainer': trainer}
 
