@@ -89,6 +89,8 @@ def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int
                                           .clamp(-1, 1)))
         cos = torch.nn.functional.cosine_similarity(P[..., :3, 3], true_P_t[..., :3, 3], dim=-1)
         direction = torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
+        # velocity scaling's per-camera distances against each camera's true step (ingest.lever_arm)
+        dist_error = (batch.dist.double() - true_P_t[..., :3, 3].double().norm(dim=-1)).abs() * 1000
         for i, n in enumerate(names):
             valid = (depth_t[:, i] > 0.1) & (depth_t[:, i] < 200)
             ratio = (pred[:, i][valid] / depth_t[:, i][valid]).median()
@@ -97,6 +99,7 @@ def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int
                 'rotation_deg_per_frame': round(math.degrees(float(angle[:, i].mean())), 4),
                 'true_rotation_deg_per_frame': round(math.degrees(float(true_angle[:, i].mean())), 4),
                 'direction_error_deg_median': round(float(direction[:, i].median()), 3),
+                'distance_error_mm_mean': round(float(dist_error[:, i].mean()), 2),
                 'rotation_axis_error_deg_median': (round(float(axis[:, i][turning[:, i]].median()), 3)
                                                    if turning[:, i].any() else None)}
         for label, motion in (('true ego-motion', true_P_t), ('pose net', P)):
@@ -121,12 +124,13 @@ def _parabola_min(xs: tuple[float, ...], ys: list[float]) -> float:
 
 def _print(result: dict) -> None:
     print(f'{result["samples"]} moving samples')
-    print(f'{"camera":<14}{"depth/true":>11}{"rot/frame":>11}{"true rot":>10}{"dir err":>9}{"axis err":>10}')
+    print(f'{"camera":<14}{"depth/true":>11}{"rot/frame":>11}{"true rot":>10}{"dir err":>9}{"axis err":>10}'
+          f'{"dist err":>10}')
     for n, c in result['cameras'].items():
         axis = c['rotation_axis_error_deg_median']
         print(f'{n:<14}{c["depth_median_ratio"]:>11.4f}{c["rotation_deg_per_frame"]:>10.3f}d'
               f'{c["true_rotation_deg_per_frame"]:>9.3f}d{c["direction_error_deg_median"]:>8.2f}d'
-              f'{axis if axis is not None else float("nan"):>9.2f}d')
+              f'{axis if axis is not None else float("nan"):>9.2f}d{c["distance_error_mm_mean"]:>7.1f}mm')
     for label in ('true ego-motion', 'pose net'):
         curve = result[f'temporal_loss_vs_depth_scale ({label})']
         print(f'temporal loss, true depth x s, {label}: best s = {result[f"best_depth_scale ({label})"]:.3f}  (' +
