@@ -26,15 +26,17 @@ class Stage:
         return bool(self.losses & {'temporal', 'spatial', 'smooth'})
 
 
+# Stages 3 / 4 at 1200 / 900 steps: the errors still fall at 450 / 150 on both simulated rigs
+# (ddad6 0.084 m / 0.39 deg -> 0.061 m / 0.31 deg; stereo 0.019 m -> 0.009 m; docs/benchmarks.md).
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
     Stage('rotation', False, False, True, frozenset({'pose_consistency'}), 'sgd',
           StageConfig('rotation', steps=600, lr_extrinsics=0.1), full_batch_motion=True, schedule='cosine'),
     Stage('extrinsics', False, True, True, frozenset({'temporal', 'spatial', 'pose_consistency'}), 'adam',
-          StageConfig('extrinsics', steps=600, lr_nets=2e-4, lr_extrinsics=1e-3)),
+          StageConfig('extrinsics', steps=1200, lr_nets=2e-4, lr_extrinsics=1e-3)),
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
-          'adam', StageConfig('end_to_end', steps=300, lr_nets=1e-5, lr_extrinsics=1e-4)),
+          'adam', StageConfig('end_to_end', steps=900, lr_nets=1e-5, lr_extrinsics=1e-4)),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 SCHEDULES = ('constant', 'cosine')
