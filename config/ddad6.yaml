@@ -11,6 +11,8 @@ calibrator:
       names: [front, front_left, front_right, back_left, back_right, back]
       front:       {image_topic: /cameras/front/image_raw/compressed, info_topic: /cameras/front/camera_info,
                     frame_id: cam_front, neighbors: [front_left, front_right]}
+      # live node: add `position: [x, y, z]` (metres in the odometry's frame, e.g. base_link, from the
+      # URDF) to every camera for the velocity scaling's lever arm; bags take it from /tf_static
       front_left:  {image_topic: /cameras/front_left/image_raw/compressed, info_topic: /cameras/front_left/camera_info,
                     frame_id: cam_front_left, neighbors: [front, back_left]}
       front_right: {image_topic: /cameras/front_right/image_raw/compressed, info_topic: /cameras/front_right/camera_info,

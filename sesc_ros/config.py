@@ -26,6 +26,8 @@ class CameraConfig:
     backward: bool = False                 # faces backwards: rotation starts at (pi, 0, pi)
     neighbors: list[str] = field(default_factory=list)  # cameras it overlaps with (spatial losses)
     mask: str = ''                         # image file, non-zero = usable pixel (e.g. the ego body masked out)
+    position: list[float] = field(default_factory=list)  # [x, y, z] m in the odometry's frame (the URDF's
+    #                                        mounting): the velocity scaling's lever arm; empty: /tf_static
 
 
 @dataclass
@@ -149,6 +151,8 @@ class Config:
             for n in c.neighbors:
                 if n not in names:
                     raise ConfigError(f'cameras[{i}].neighbors: unknown camera {n!r}')
+            if c.position and len(c.position) != 3:
+                raise ConfigError(f'cameras.{c.name}.position: [x, y, z] in metres, got {c.position}')
         for key in ('height', 'width'):
             v = getattr(self.model, key)
             if v < 64 or v % 32:

@@ -229,6 +229,23 @@ def test_each_camera_is_scaled_to_the_distance_it_travels_itself(yaw_rate):
     assert got[0].dist[2] == pytest.approx([math.hypot(0.5, 2 * turned)] * 2, rel=1e-6)
 
 
+def test_configured_positions_come_before_tf_static_and_are_checked(tmp_path):
+    from sesc_ros.config import ConfigError, config_from_dict
+
+    bag = simulate(SimConfig(rig='stereo', seconds=0.5, workers=1), tmp_path / 's', progress=False)
+    cams = {'left': {'image_topic': '/cameras/left/image_raw/compressed', 'info_topic': '/cameras/left/camera_info'},
+            'right': {'image_topic': '/cameras/right/image_raw/compressed',
+                      'info_topic': '/cameras/right/camera_info'}}
+    cfg = config_from_dict({'odometry_topic': '/odom', 'model': {'height': 64, 'width': 192}, 'cameras': [
+        {'name': n, **c, 'position': [1.0, 0.3 * (1 - 2 * i), 1.5]} for i, (n, c) in enumerate(cams.items())]})
+    with open_bag(bag) as reader:
+        found = resolve_cameras(reader, cfg)
+    assert found.levers['right'] == pytest.approx([1.0, -0.3, 1.5])
+    assert 'cameras.<name>.position' in found.lever_note
+    with pytest.raises(ConfigError, match='cameras.left.position'):
+        config_from_dict({'cameras': [{'name': 'left', 'position': [1.0, 2.0]}]}).validate()
+
+
 def test_bag_cameras_get_their_own_distance_from_tf_static(tmp_path):
     """Simulated ddad6 drive: the odometry's child frame is the /tf_static root, so every camera's
     scaling uses its mounting; its per-frame distances then match the true camera steps, where the

@@ -174,8 +174,11 @@ def test_node_end_to_end(tmp_path):
 def test_node_starts_from_a_saved_calibration(tmp_path):
     """ingest.prior_file: a calibration saved against another reference camera is re-expressed in the
     node's reference, published latched before any training, and a missing file is a clear error.
-    With use_sim_time the publications follow /clock (a bag played with --clock)."""
-    gt = read_ground_truth(SAMPLE / 'ground_truth.yaml').extrinsics()  # T_cam_from_front
+    With use_sim_time the publications follow /clock (a bag played with --clock). Camera positions
+    given as parameters (the URDF's mounting) become the velocity scaling's lever arms."""
+    truth = read_ground_truth(SAMPLE / 'ground_truth.yaml')
+    gt = truth.extrinsics()  # T_cam_from_front
+    positions = {n: truth.camera(n).T_base_cam[:3, 3] for n in FRAMES}
     to_front = np.linalg.inv(gt['front_left'])  # T_front_from_frontleft
     doc = {'format': FORMAT, 'reference': 'front_left',
            'cameras': [{'name': n, 'T_cam_from_ref': (gt[n] @ to_front).tolist()} for n in FRAMES]}
@@ -185,7 +188,10 @@ def test_node_starts_from_a_saved_calibration(tmp_path):
     try:
         params = _params(tmp_path / 'live') + [Parameter('ingest.prior_file', value=str(tmp_path)),
                                                Parameter('use_sim_time', value=True)]
+        params += [Parameter(f'cameras.{n}.position', value=p.tolist()) for n, p in positions.items()]
         node = make_node_class()(context=ctx, parameter_overrides=params)
+        for n, lever in zip(node.names, node.pipeline.levers, strict=True):
+            assert lever == pytest.approx(positions[n])
         spin_thread, executor = spin_in_thread(node, ctx)
         got: list[TransformStamped] = []
         late = rclpy.create_node('sesc_test_prior', context=ctx)

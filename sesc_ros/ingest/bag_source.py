@@ -24,7 +24,7 @@ from .decode import (
     decode_velocity,
     stamp_ns,
 )
-from .pipeline import IngestPipeline, IngestStats
+from .pipeline import IngestPipeline, IngestStats, configured_levers
 
 IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
 INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
@@ -186,6 +186,9 @@ def _odometry_levers(reader: AnyReader, cfg: Config, edges: dict[str, tuple[str,
     fallback = 'velocity scaling: the vehicle\'s distance for every camera'
     if not cfg.ingest.lever_arm:
         return {}, fallback + ' (ingest.lever_arm is false)'
+    configured = configured_levers(cfg)
+    if configured:
+        return configured, 'velocity scaling: each camera\'s own distance (cameras.<name>.position)'
     if not T_base:
         return {}, fallback + ' (no /tf_static mounting of every camera)'
     first = _first_message(reader, cfg.odometry_topic)

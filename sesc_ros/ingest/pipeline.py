@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import IngestConfig
+from ..config import Config, IngestConfig
 from ..sample import Sample
 
 # reasons a frame or triplet is dropped (shown in reports and diagnostics)
@@ -108,6 +108,13 @@ class VelocityBuffer:
         """Radians turned between stamps a and b: |angular rates integrated| (small-angle: the rates
         of one frame interval commute), roll and pitch included where the source gives them."""
         return float(np.linalg.norm([self._integral(x, a, b, absolute=False) for x in (self.wx, self.wy, self.w)]))
+
+
+def configured_levers(cfg: Config) -> dict[str, np.ndarray]:
+    """cameras.<name>.position of every camera, when all of them give one (the live node's source)."""
+    if not cfg.cameras or not all(c.position for c in cfg.cameras):
+        return {}
+    return {c.name: np.asarray(c.position, float) for c in cfg.cameras}
 
 
 class IngestPipeline:
