@@ -83,15 +83,22 @@ class VelocityBuffer:
         return bool(self.t) and self.t[0] <= a + tolerance and self.t[-1] >= b - tolerance
 
     def at(self, stamp: int) -> tuple[float, float]:
-        return float(np.interp(stamp, self.t, self.v)), float(np.interp(stamp, self.t, self.w))
+        """(speed, yaw rate) interpolated at ``stamp`` (held beyond the ends)."""
+        i = bisect.bisect_left(self.t, stamp)
+        k0, k1 = max(i - 1, 0), min(i + 1, len(self.t))
+        t = self.t[k0:k1]
+        return float(np.interp(stamp, t, self.v[k0:k1])), float(np.interp(stamp, t, self.w[k0:k1]))
 
-    def _integral(self, values: list[float], a: int, b: int, absolute: bool) -> float:
-        """Trapezoid integral of ``values`` (or of their magnitude) over [a, b], in value x seconds."""
+    def _integrals(self, channels: tuple[list[float], ...], a: int, b: int, absolute: bool = False) -> np.ndarray:
+        """Trapezoid integrals of each channel (or of its magnitude) over [a, b], in value x seconds.
+        Only the samples around [a, b] are read: a live node's buffer holds up to max_len of them."""
         lo, hi = min(a, b), max(a, b)
         i, j = bisect.bisect_right(self.t, lo), bisect.bisect_left(self.t, hi)
-        ts = np.concatenate([[lo], np.asarray(self.t[i:j], float), [hi]])
-        vs = np.interp(ts, self.t, values)
-        return float(np.trapezoid(np.abs(vs) if absolute else vs, ts) * 1e-9)
+        k0, k1 = max(i - 1, 0), min(j + 1, len(self.t))
+        t = np.asarray(self.t[k0:k1], float)
+        ts = np.concatenate([[lo], t[i - k0:j - k0], [hi]])
+        vs = np.stack([np.interp(ts, t, values[k0:k1]) for values in channels])
+        return np.trapezoid(np.abs(vs) if absolute else vs, ts, axis=1) * 1e-9
 
     def distance(self, a: int, b: int, lever: np.ndarray | None = None) -> float:
         """Metres travelled between stamps a and b: |v| integrated, or, with ``lever`` (3,), by a point
@@ -99,15 +106,14 @@ class VelocityBuffer:
         lever arm ``theta x lever``, to first order in the angle turned. Over a frame in which the
         vehicle turns 1 deg, a camera 0.85 m to its side travels 1.5 cm more or less than it does."""
         if lever is None:
-            return self._integral(self.v, a, b, absolute=True)
-        forward = self._integral(self.v, a, b, absolute=False)
-        theta = [self._integral(x, a, b, absolute=False) for x in (self.wx, self.wy, self.w)]
+            return float(self._integrals((self.v,), a, b, absolute=True)[0])
+        forward, *theta = self._integrals((self.v, self.wx, self.wy, self.w), a, b)
         return float(np.linalg.norm(np.array([forward, 0.0, 0.0]) + np.cross(theta, lever)))
 
     def turn(self, a: int, b: int) -> float:
         """Radians turned between stamps a and b: |angular rates integrated| (small-angle: the rates
         of one frame interval commute), roll and pitch included where the source gives them."""
-        return float(np.linalg.norm([self._integral(x, a, b, absolute=False) for x in (self.wx, self.wy, self.w)]))
+        return float(np.linalg.norm(self._integrals((self.wx, self.wy, self.w), a, b)))
 
 
 def configured_levers(cfg: Config) -> dict[str, np.ndarray]:
