@@ -28,6 +28,7 @@ class Stage:
 
 # Stages 3 / 4 at 1200 / 900 steps: the errors still fall at 450 / 150 on both simulated rigs
 # (ddad6 0.084 m / 0.39 deg -> 0.061 m / 0.31 deg; stereo 0.019 m -> 0.009 m; docs/benchmarks.md).
+# ddad6 reaches 0.040 m / 0.26 deg at 2400 / 1800, twice the time again.
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
