@@ -84,20 +84,21 @@ class VelocityBuffer:
 
     def at(self, stamp: int) -> tuple[float, float]:
         """(speed, yaw rate) interpolated at ``stamp`` (held beyond the ends)."""
-        i = bisect.bisect_left(self.t, stamp)
-        k0, k1 = max(i - 1, 0), min(i + 1, len(self.t))
-        t = self.t[k0:k1]
-        return float(np.interp(stamp, t, self.v[k0:k1])), float(np.interp(stamp, t, self.w[k0:k1]))
+        w = self._window(stamp, stamp)
+        return float(np.interp(stamp, self.t[w], self.v[w])), float(np.interp(stamp, self.t[w], self.w[w]))
+
+    def _window(self, lo: int, hi: int) -> slice:
+        """The samples interpolation over [lo, hi] needs: those inside and one beyond each end. Reading
+        only these keeps a call independent of the buffer's length (a live node holds up to max_len)."""
+        return slice(max(bisect.bisect_right(self.t, lo) - 1, 0), min(bisect.bisect_left(self.t, hi) + 1, len(self.t)))
 
     def _integrals(self, channels: tuple[list[float], ...], a: int, b: int, absolute: bool = False) -> np.ndarray:
-        """Trapezoid integrals of each channel (or of its magnitude) over [a, b], in value x seconds.
-        Only the samples around [a, b] are read: a live node's buffer holds up to max_len of them."""
+        """Trapezoid integrals of each channel (or of its magnitude) over [a, b], in value x seconds."""
         lo, hi = min(a, b), max(a, b)
-        i, j = bisect.bisect_right(self.t, lo), bisect.bisect_left(self.t, hi)
-        k0, k1 = max(i - 1, 0), min(j + 1, len(self.t))
-        t = np.asarray(self.t[k0:k1], float)
-        ts = np.concatenate([[lo], t[i - k0:j - k0], [hi]])
-        vs = np.stack([np.interp(ts, t, values[k0:k1]) for values in channels])
+        w = self._window(lo, hi)
+        t = np.asarray(self.t[w], float)
+        ts = np.concatenate([[lo], t[(t > lo) & (t < hi)], [hi]])
+        vs = np.stack([np.interp(ts, t, values[w]) for values in channels])
         return np.trapezoid(np.abs(vs) if absolute else vs, ts, axis=1) * 1e-9
 
     def distance(self, a: int, b: int, lever: np.ndarray | None = None) -> float:
