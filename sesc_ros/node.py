@@ -47,7 +47,7 @@ def make_node_class():
         decode_velocity,
         stamp_ns,
     )
-    from .ingest.pipeline import IngestPipeline, configured_levers
+    from .ingest.pipeline import OWN_DISTANCE, VEHICLE_DISTANCE, IngestPipeline, configured_levers
     from .ingest.sample_buffer import SampleBuffer
     from .results import describe_prior, load_prior, write_results
     from .ros_params import declare_config
@@ -72,12 +72,11 @@ def make_node_class():
             self.frame = {c.name: c.frame_id for c in self.cfg.cameras}
             self.reference = self.cfg.reference_name
             self.buffer = SampleBuffer(int(self.cfg.ingest.max_buffer_mb * 1e6))
-            levers = configured_levers(self.cfg) if self.cfg.ingest.lever_arm else {}
+            levers = configured_levers(self.cfg)
             self.pipeline = IngestPipeline(self.names, self.reference, self.cfg.ingest, self.buffer.append,
                                            levers=levers)
-            self.get_logger().info('velocity scaling: ' + ('each camera\'s own distance (cameras.<name>.position)'
-                                                           if levers else 'the vehicle\'s distance for every camera '
-                                                           '(set cameras.<name>.position for the lever arm)'))
+            self.get_logger().info(OWN_DISTANCE + ' (cameras.<name>.position)' if levers else
+                                   VEHICLE_DISTANCE + ' (set cameras.<name>.position for the lever arm)')
             self.preparers: dict[str, ImagePreparer] = {}
             self.last_image: dict[str, float] = {}
             self.last_velocity: tuple[float, float] | None = None  # (speed, wall time)

@@ -24,7 +24,7 @@ from .decode import (
     decode_velocity,
     stamp_ns,
 )
-from .pipeline import IngestPipeline, IngestStats, configured_levers
+from .pipeline import OWN_DISTANCE, VEHICLE_DISTANCE, IngestPipeline, IngestStats, configured_levers
 
 IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
 INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
@@ -183,24 +183,23 @@ def _odometry_levers(reader: AnyReader, cfg: Config, edges: dict[str, tuple[str,
                      T_base: dict[str, np.ndarray], root: str) -> tuple[dict[str, np.ndarray], str]:
     """Each camera's position in the frame the odometry's twist is given in (Odometry: its child
     frame; TwistStamped: its header frame), when /tf_static connects them; else none."""
-    fallback = 'velocity scaling: the vehicle\'s distance for every camera'
     if not cfg.ingest.lever_arm:
-        return {}, fallback + ' (ingest.lever_arm is false)'
+        return {}, VEHICLE_DISTANCE + ' (ingest.lever_arm is false)'
     configured = configured_levers(cfg)
     if configured:
-        return configured, 'velocity scaling: each camera\'s own distance (cameras.<name>.position)'
+        return configured, OWN_DISTANCE + ' (cameras.<name>.position)'
     if not T_base:
-        return {}, fallback + ' (no /tf_static mounting of every camera)'
+        return {}, VEHICLE_DISTANCE + ' (no /tf_static mounting of every camera)'
     first = _first_message(reader, cfg.odometry_topic)
     frame = getattr(first, 'child_frame_id', '') or getattr(getattr(first, 'header', None), 'frame_id', '')
     if not frame:
-        return {}, fallback + ' (the odometry names no frame)'
+        return {}, VEHICLE_DISTANCE + ' (the odometry names no frame)'
     found = (root, np.eye(4)) if frame == root else frame_in_root(edges, frame)
     if found is None or found[0] != root:
-        return {}, fallback + f' (odometry frame {frame!r} is not in the cameras\' /tf_static tree)'
+        return {}, VEHICLE_DISTANCE + f' (odometry frame {frame!r} is not in the cameras\' /tf_static tree)'
     T_odom_root = np.linalg.inv(found[1])
     levers = {n: (T_odom_root @ T)[:3, 3] for n, T in T_base.items()}
-    return levers, f'velocity scaling: each camera\'s own distance (its /tf_static position in {frame!r})'
+    return levers, OWN_DISTANCE + f' (its /tf_static position in {frame!r})'
 
 
 def _most_forward(cams: list[CameraConfig], T_base: dict[str, np.ndarray]) -> str:

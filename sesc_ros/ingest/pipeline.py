@@ -117,9 +117,15 @@ class VelocityBuffer:
         return float(np.linalg.norm(self._integrals((self.wx, self.wy, self.w), a, b)))
 
 
+# how the velocity scaling's distances were chosen, for the ingest report and the node's log
+OWN_DISTANCE = 'velocity scaling: each camera\'s own distance'
+VEHICLE_DISTANCE = 'velocity scaling: the vehicle\'s distance for every camera'
+
+
 def configured_levers(cfg: Config) -> dict[str, np.ndarray]:
-    """cameras.<name>.position of every camera, when all of them give one (the live node's source)."""
-    if not cfg.cameras or not all(c.position for c in cfg.cameras):
+    """cameras.<name>.position of every camera, when all of them give one and ingest.lever_arm is on
+    (the live node's only source; a bag's /tf_static comes second)."""
+    if not cfg.ingest.lever_arm or not cfg.cameras or not all(c.position for c in cfg.cameras):
         return {}
     return {c.name: np.asarray(c.position, float) for c in cfg.cameras}
 
