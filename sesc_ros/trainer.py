@@ -270,7 +270,8 @@ class Trainer:
             out = self.model(batch, with_depth=stage.needs_depth, grad_pose=stage.train_pose,
                              grad_depth=stage.train_depth)
             terms = self.model.losses(batch, out, stage.losses)
-        loss = sum(terms[k] for k in stage.losses | {'sequence_residual'} if k in terms)
+        # in the terms' own order: a set's order changes with the process's string hash seed
+        loss = sum(v for k, v in terms.items() if k in stage.losses or k == 'sequence_residual')
         assert self.optimizer is not None
         self.optimizer.zero_grad(set_to_none=True)
         if isinstance(loss, torch.Tensor) and loss.requires_grad:
