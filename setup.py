@@ -27,7 +27,7 @@ setup(
     python_requires='>=3.10',
     entry_points={
         'console_scripts': [
-            'calibrator = sesc_ros.node:main',
+            'calibrator = sesc_ros.ros.main:main',
             'sesc = sesc_ros.cli:main',
         ],
     },

@@ -11,14 +11,14 @@ import numpy as np
 from tqdm import tqdm
 
 from .config import Config
-from .evaluation import extrinsic_errors, format_table, mean_errors
-from .groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
+from .method.trainer import Snapshot, Trainer
+from .outputs.evaluation import extrinsic_errors, format_table, mean_errors
+from .outputs.groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
+from .outputs.results import describe_prior, load_prior, write_results
 from .progress import progress_bar
-from .results import describe_prior, load_prior, write_results
 from .sample import Sample
-from .trainer import Snapshot, Trainer
 
 
 @dataclass

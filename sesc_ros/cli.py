@@ -74,8 +74,8 @@ def _pretrain(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from .groundtruth import read_ground_truth
-    from .results import evaluate_table
+    from .outputs.groundtruth import read_ground_truth
+    from .outputs.results import evaluate_table
 
     table, _ = evaluate_table(Path(args.result), read_ground_truth(Path(args.ground_truth)))
     print(table)
@@ -83,7 +83,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _convert(args: argparse.Namespace) -> int:
-    from .convert_kitti import convert_kitti
+    from .datasets.kitti import convert_kitti
 
     out = convert_kitti(args.drive_dir, args.out_bag)
     print(f'wrote {out} (ground truth: {out / "ground_truth.yaml"})')
@@ -91,13 +91,13 @@ def _convert(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from . import bench
-
     if args.what == 'render':
-        bench.bench_render()
+        from .bench.render import bench_render
+
+        bench_render()
         return 0
     if args.what == 'load':
-        from .bench_load import bench_load
+        from .bench.load import bench_load
 
         spec = {'rate_hz': args.rate if args.rate != 1.0 else 10.0, 'seconds': args.seconds,
                 'width': args.width, 'height': args.height, 'odom_rate_hz': args.odom_rate}
@@ -110,28 +110,34 @@ def _bench(args: argparse.Namespace) -> int:
         return 2
     cfg = _load_cfg(args)
     if args.what == 'ingest':
-        bench.bench_ingest(args.bag, cfg)
+        from .bench.ingest import bench_ingest
+
+        bench_ingest(args.bag, cfg)
         return 0
     if args.what == 'step':
-        result = bench.bench_step(args.bag, cfg)
+        from .bench.step import bench_step
+
+        result = bench_step(args.bag, cfg)
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2))
         return 0
     if args.what == 'scale':
-        from .bench_scale import bench_scale
+        from .bench.scale import bench_scale
 
         result = bench_scale(args.bag, cfg, args.checkpoint)
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2, default=float))
         return 0
     if args.what == 'node':
-        from .bench_node import bench_node
+        from .bench.node import bench_node
 
         result = bench_node(args.bag, args.config, args.set, rate=args.rate, use_prior=not args.no_prior)
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2))
         return 0 if not result['trainer_error'] else 1
-    results = bench.bench_accuracy(args.bag, cfg, use_prior=not args.no_prior, ablations=not args.no_ablations,
+    from .bench.accuracy import bench_accuracy
+
+    results = bench_accuracy(args.bag, cfg, use_prior=not args.no_prior, ablations=not args.no_ablations,
                                    depth=args.depth)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2, default=float))

@@ -105,7 +105,7 @@ class TrainConfig:
                                            # Not in a stage 1 from scratch: with its angle fixed, a new net
                                            # cannot learn which way it turns (it keeps one axis for both)
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
-                                           # cannot determine them (see Trainer._guard_rotation_fit)
+                                           # cannot determine them (see method/rotation_stage.py)
 
 
 @dataclass

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from sesc_ros import bag_messages as bm
+from sesc_ros.ingest import bag_messages as bm
 
 START = 1_700_000_000 * 10**9
 

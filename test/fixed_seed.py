@@ -33,7 +33,7 @@ def tiny_run() -> dict:
     from conftest import dummy_sample
 
     from sesc_ros.config import config_from_dict
-    from sesc_ros.trainer import Trainer
+    from sesc_ros.method.trainer import Trainer
 
     cams = [{'name': 'front', 'neighbors': ['left']}, {'name': 'left', 'neighbors': ['front']},
             {'name': 'back', 'backward': True}]
@@ -49,7 +49,7 @@ def tiny_run() -> dict:
 def sample_bag_run() -> dict:
     from sesc_ros.calibrate import choose_prior, ingest_bag
     from sesc_ros.config import load_config
-    from sesc_ros.trainer import Trainer
+    from sesc_ros.method.trainer import Trainer
 
     overrides = [f'train.stages.{k}.steps={v["steps"] - (1 if k != "rotation" else 0)}' for k, v in SHORT.items()]
     cfg = load_config(ROOT / 'config' / 'ddad6.yaml', [*overrides, 'train.threads=1', 'train.checkpoint_every=0'])

@@ -3,7 +3,7 @@ publish) at a light load, and the node in this process keeps up while it trains.
 
 from pathlib import Path
 
-from sesc_ros.bench_load import bench_load
+from sesc_ros.bench.load import bench_load
 
 ROOT = Path(__file__).resolve().parents[1]
 

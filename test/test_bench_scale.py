@@ -4,7 +4,7 @@ under the pose net's ego-motion is the net's doing."""
 
 import pytest
 
-from sesc_ros.bench_scale import bench_scale
+from sesc_ros.bench.scale import bench_scale
 from sesc_ros.config import config_from_dict
 from sesc_ros.sim.simulate import SimConfig, simulate
 

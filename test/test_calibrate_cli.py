@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from sesc_ros.cli import main
-from sesc_ros.results import read_calibration
+from sesc_ros.outputs.results import read_calibration
 from sesc_ros.sim.simulate import SimConfig, simulate
 
 TINY = ['model.height=64', 'model.width=64', 'model.encoder_channels=[8,8,8,8,8]',

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from sesc_ros.config import config_from_dict
-from sesc_ros.model import Forward, SescModel
-from sesc_ros.rig import LearnableRig
+from sesc_ros.method.model import Forward, SescModel
+from sesc_ros.method.rig import LearnableRig
 from sesc_ros.sample import Sample, collate
 from sesc_ros.sim.ground_truth_motion import camera_motion
 from sesc_ros.sim.render import Renderer

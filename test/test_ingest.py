@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from bagtools import START, drive_messages, write_bag
 
-from sesc_ros import bag_messages as bm
 from sesc_ros.config import load_config
-from sesc_ros.groundtruth import read_ground_truth
+from sesc_ros.ingest import bag_messages as bm
 from sesc_ros.ingest.bag_source import BagError, open_bag, replay, resolve_cameras
 from sesc_ros.ingest.decode import ImagePreparer, decode_camera_info, decode_compressed, decode_image
 from sesc_ros.ingest.pipeline import IngestPipeline
+from sesc_ros.outputs.groundtruth import read_ground_truth
 from sesc_ros.sim.simulate import SimConfig, simulate
 
 RNG = np.random.default_rng(1)

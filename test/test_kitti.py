@@ -5,9 +5,9 @@ import pytest
 from conftest import SHARED_DATA
 
 from sesc_ros.config import load_config
-from sesc_ros.convert_kitti import convert_kitti
-from sesc_ros.groundtruth import read_ground_truth
+from sesc_ros.datasets.kitti import convert_kitti
 from sesc_ros.ingest.bag_source import open_bag, replay, resolve_cameras
+from sesc_ros.outputs.groundtruth import read_ground_truth
 
 DRIVE = SHARED_DATA / 'kitti_tiny' / '2011_09_26' / '2011_09_26_drive_0023_sync'
 pytestmark = pytest.mark.skipif(not DRIVE.exists(), reason='shared KITTI data not present')

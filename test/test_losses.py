@@ -4,9 +4,9 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from sesc_ros.losses.photometric import photometric_error, ssim
-from sesc_ros.losses.smoothness import smoothness_loss
-from sesc_ros.model import scale_translation
+from sesc_ros.method.losses.photometric import photometric_error, ssim
+from sesc_ros.method.losses.smoothness import smoothness_loss
+from sesc_ros.method.model import scale_translation
 
 
 def _ssim_with_avg_pool(x, y):
@@ -53,9 +53,9 @@ def test_rotation_from_odometry_sets_every_cameras_angle_where_the_yaw_is_known(
     every camera; samples without a yaw rate (turn None) keep the net's own angle, as does the switch."""
     from conftest import dummy_sample
 
-    from sesc_ros.geometry import matrix_to_axis_angle
-    from sesc_ros.model import SescModel
-    from sesc_ros.rig import LearnableRig
+    from sesc_ros.method.geometry import matrix_to_axis_angle
+    from sesc_ros.method.model import SescModel
+    from sesc_ros.method.rig import LearnableRig
     from sesc_ros.sample import collate
 
     torch.manual_seed(0)
@@ -78,7 +78,7 @@ def test_rotation_from_odometry_sets_every_cameras_angle_where_the_yaw_is_known(
 
 
 def test_pooled_intrinsics_follow_the_pixel_centre_convention():
-    from sesc_ros.model import _scale_K
+    from sesc_ros.method.model import _scale_K
 
     K = torch.tensor([[[100.0, 0.0, 79.5], [0.0, 100.0, 47.5], [0.0, 0.0, 1.0]]])
     p = torch.tensor([0.3, -0.2, 4.0])
@@ -96,8 +96,8 @@ def test_masked_pixels_do_not_enter_the_photometric_terms(tiny_config, tmp_path)
     from conftest import dummy_sample
 
     from sesc_ros.config import ConfigError
-    from sesc_ros.model import Forward, SescModel
-    from sesc_ros.rig import LearnableRig
+    from sesc_ros.method.model import Forward, SescModel
+    from sesc_ros.method.rig import LearnableRig
     from sesc_ros.sample import collate
 
     mask = np.full((128, 128), 255, np.uint8)

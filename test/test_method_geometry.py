@@ -7,7 +7,7 @@ import pytest
 import torch
 from conftest import dummy_sample
 
-from sesc_ros.geometry import (
+from sesc_ros.method.geometry import (
     axis_angle_to_matrix,
     euler_to_matrix,
     geodesic_angle,
@@ -15,11 +15,11 @@ from sesc_ros.geometry import (
     matrix_to_axis_angle,
     matrix_to_euler,
 )
-from sesc_ros.losses.pose_consistency import ego_motion_in_reference, pose_consistency_loss, yaw_gain
+from sesc_ros.method.losses.pose_consistency import ego_motion_in_reference, pose_consistency_loss, yaw_gain
+from sesc_ros.method.trainer import Trainer
 from sesc_ros.sim.ground_truth_motion import camera_motion
 from sesc_ros.sim.rigs import ddad6
 from sesc_ros.sim.trajectory import make_trajectory
-from sesc_ros.trainer import Trainer
 
 
 def test_euler_and_axis_angle_round_trip():
@@ -105,7 +105,7 @@ def test_stage2_recovers_rotations_from_exact_motion(tiny_config):
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
                       {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end']})
     trainer = Trainer(cfg, names, [dummy_sample(len(names))])
-    trainer._motion = torch.from_numpy(_exact_motion(rig, seconds=16.0, n=48))
+    trainer.stage2.motion = torch.from_numpy(_exact_motion(rig, seconds=16.0, n=48))
     start = trainer.rig.as_numpy()
     assert math.degrees(geodesic_angle(torch.from_numpy(start['back'][:3, :3]),
                                        torch.from_numpy(rig.extrinsics()['back'][:3, :3]))) < 10  # (pi, 0, pi) init
@@ -135,7 +135,7 @@ def test_stage2_keeps_the_start_when_ego_motion_fits_no_rigid_rig(tiny_config):
         axis = torch.randn(P.shape[0], P.shape[2], 3, generator=gen, dtype=torch.float64) * 0.05
         noisy[:, i, :, :3, :3] = euler_to_matrix(axis)
         noisy[:, i, :, :3, 3] = torch.randn(P.shape[0], P.shape[2], 3, generator=gen, dtype=torch.float64)
-    trainer._motion = noisy
+    trainer.stage2.motion = noisy
     start = trainer.rig.as_numpy()
     trainer.run()
     fit = trainer.rotation_fit
@@ -145,7 +145,7 @@ def test_stage2_keeps_the_start_when_ego_motion_fits_no_rigid_rig(tiny_config):
     # switched off, the same noise moves the rig away from the (true) start
     cfg.train.stage2_guard = False
     trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
-    trainer._motion = noisy
+    trainer.stage2.motion = noisy
     trainer.run()
     moved = [math.degrees(geodesic_angle(torch.from_numpy(trainer.rig.as_numpy()[n][:3, :3]),
                                          torch.from_numpy(start[n][:3, :3]))) for n in names[1:]]
@@ -171,8 +171,8 @@ def test_stage2_keeps_the_start_when_the_pose_net_is_blind_to_turning(tiny_confi
              ('constant axis, odometry angle', constant, yaw, True))
     for label, motion, odometry_yaw, kept in cases:
         trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
-        trainer._motion = torch.from_numpy(motion.copy())
-        trainer._odometry_yaw = torch.from_numpy(odometry_yaw)
+        trainer.stage2.motion = torch.from_numpy(motion.copy())
+        trainer.stage2.odometry_yaw = torch.from_numpy(odometry_yaw)
         trainer.run()
         fit = trainer.rotation_fit
         assert all(fit[n]['kept_start'] == kept for n in names[1:]), (label, fit)

@@ -19,11 +19,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, CompressedImage
 from std_srvs.srv import Trigger
 
-from sesc_ros.bench_node import node_parameters
-from sesc_ros.groundtruth import read_ground_truth
+from sesc_ros.bench.node import node_parameters
 from sesc_ros.ingest.bag_source import open_bag
-from sesc_ros.node import make_node_class, spin_in_thread
-from sesc_ros.results import FORMAT, evaluate_table
+from sesc_ros.outputs.groundtruth import read_ground_truth
+from sesc_ros.outputs.results import FORMAT, evaluate_table
+from sesc_ros.ros.executor import spin_in_thread
+from sesc_ros.ros.node import CalibratorNode
 from sesc_ros.transforms import matrix_from_quaternion, transform
 
 TYPES = {'sensor_msgs/msg/CompressedImage': CompressedImage, 'sensor_msgs/msg/CameraInfo': CameraInfo,
@@ -57,7 +58,7 @@ def _wait(cond, timeout):
 def test_node_end_to_end(tmp_path):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    node = make_node_class()(context=ctx, parameter_overrides=_params(tmp_path / 'live'))
+    node = CalibratorNode(context=ctx, parameter_overrides=_params(tmp_path / 'live'))
     spin_thread, executor = spin_in_thread(node, ctx)
     player = rclpy.create_node('sesc_test_player', context=ctx)
     diag_log: list[tuple[float, int, str]] = []  # (bag time, trainer level, message) while playing
@@ -189,7 +190,7 @@ def test_node_starts_from_a_saved_calibration(tmp_path):
         params = _params(tmp_path / 'live') + [Parameter('ingest.prior_file', value=str(tmp_path)),
                                                Parameter('use_sim_time', value=True)]
         params += [Parameter(f'cameras.{n}.position', value=p.tolist()) for n, p in positions.items()]
-        node = make_node_class()(context=ctx, parameter_overrides=params)
+        node = CalibratorNode(context=ctx, parameter_overrides=params)
         for n, lever in zip(node.names, node.pipeline.levers, strict=True):
             assert lever == pytest.approx(positions[n])
         spin_thread, executor = spin_in_thread(node, ctx)
@@ -217,6 +218,6 @@ def test_node_starts_from_a_saved_calibration(tmp_path):
         node.destroy_node()
         bad = _params(tmp_path / 'live') + [Parameter('ingest.prior_file', value=str(tmp_path / 'missing'))]
         with pytest.raises(ValueError, match='ingest.prior_file'):
-            make_node_class()(context=ctx, parameter_overrides=bad)
+            CalibratorNode(context=ctx, parameter_overrides=bad)
     finally:
         rclpy.shutdown(context=ctx)

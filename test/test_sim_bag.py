@@ -10,7 +10,7 @@ from conftest import SESC
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from sesc_ros.groundtruth import read_ground_truth
+from sesc_ros.outputs.groundtruth import read_ground_truth
 from sesc_ros.sim.rigs import RigError, load_rig, rig_from_dict
 from sesc_ros.sim.simulate import SimConfig, _init_worker, _render_frame, simulate
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from sesc_ros.geometry import warp
+from sesc_ros.method.geometry import warp
 from sesc_ros.sim.render import Renderer
 from sesc_ros.sim.rigs import ddad6, mount_matrix, stereo
 from sesc_ros.sim.trajectory import make_trajectory

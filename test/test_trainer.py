@@ -7,7 +7,8 @@ import numpy as np
 import torch
 from conftest import dummy_sample
 
-from sesc_ros.trainer import Trainer, TrainerThread
+from sesc_ros.method.trainer import Trainer
+from sesc_ros.method.trainer_thread import TrainerThread
 
 CAMS = [{'name': 'front', 'neighbors': ['left']}, {'name': 'left', 'neighbors': ['front']},
         {'name': 'back', 'backward': True}]

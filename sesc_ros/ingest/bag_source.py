@@ -15,7 +15,6 @@ from rosbags.typesys import Stores, get_typestore
 
 from ..config import CameraConfig, Config
 from ..sample import Sample
-from ..transforms import matrix_from_quaternion, transform
 from .decode import (
     DecodeError,
     ImagePreparer,
@@ -24,15 +23,13 @@ from .decode import (
     decode_velocity,
     stamp_ns,
 )
+from .errors import BagError
 from .pipeline import OWN_DISTANCE, VEHICLE_DISTANCE, IngestPipeline, IngestStats, configured_levers
+from .tf_tree import Edges, add_transforms, frame_in_root
 
 IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
 INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
 VELOCITY_TYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/TwistStamped')
-
-
-class BagError(RuntimeError):
-    """A bag that cannot be used as configured; the message says why and what the bag holds."""
 
 
 @contextmanager
@@ -80,33 +77,15 @@ def discover_cameras(reader: AnyReader) -> list[CameraConfig]:
     return cams
 
 
-def read_tf_static(reader: AnyReader, topic: str = '/tf_static') -> dict[str, tuple[str, np.ndarray]]:
+def read_tf_static(reader: AnyReader, topic: str = '/tf_static') -> Edges:
     """child frame -> (parent frame, T_parent_child) from every /tf_static message."""
     conns = [c for c in reader.connections if c.topic == topic]
-    edges: dict[str, tuple[str, np.ndarray]] = {}
+    edges: Edges = {}
     if not conns:  # (an empty connection list would make rosbags yield every message)
         return edges
     for conn, _, raw in reader.messages(connections=conns):
-        msg = reader.deserialize(raw, conn.msgtype)
-        for tf in msg.transforms:
-            q = tf.transform.rotation
-            t = tf.transform.translation
-            edges[tf.child_frame_id] = (tf.header.frame_id, transform(matrix_from_quaternion([q.x, q.y, q.z, q.w]),
-                                                                      np.array([t.x, t.y, t.z])))
+        add_transforms(edges, reader.deserialize(raw, conn.msgtype).transforms)
     return edges
-
-
-def frame_in_root(edges: dict[str, tuple[str, np.ndarray]], frame: str) -> tuple[str, np.ndarray] | None:
-    """(root frame, T_root_frame) by walking the static tree up from ``frame``."""
-    T = np.eye(4)
-    cur, hops = frame, 0
-    if frame not in edges:
-        return None
-    while cur in edges and hops < 64:
-        parent, T_pc = edges[cur]
-        T = T_pc @ T
-        cur, hops = parent, hops + 1
-    return cur, T
 
 
 @dataclass

@@ -7,14 +7,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-
-class DecodeError(ValueError):
-    """A message that cannot be turned into an image / intrinsics / speed; ``reason`` is the
-    drop-count key (see ingest.pipeline.DROP_REASONS)."""
-
-    def __init__(self, message: str, reason: str = 'decode') -> None:
-        super().__init__(message)
-        self.reason = reason
+from .errors import DecodeError
 
 
 def stamp_ns(msg) -> int:

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from .. import bag_messages as bm
-from ..groundtruth import GroundTruth, GroundTruthCamera, write_ground_truth
+from ..ingest import bag_messages as bm
+from ..outputs.groundtruth import GroundTruth, GroundTruthCamera, write_ground_truth
 from ..progress import progress_bar
 from ..transforms import small_perturbation
 from .render import Renderer

@@ -119,9 +119,10 @@ def bench_load(config: str, overrides: list[str], spec_overrides: dict) -> dict:
     import rclpy
     from rclpy.parameter import Parameter
 
-    from .bench_node import node_parameters
-    from .config import load_config
-    from .node import make_node_class, spin_in_thread, stop_spinning
+    from ..config import load_config
+    from ..ros.executor import spin_in_thread, stop_spinning
+    from ..ros.node import CalibratorNode
+    from .node import node_parameters
 
     cfg = load_config(config, overrides)
     spec = LoadSpec(cameras=[(c.name, c.image_topic, c.info_topic) for c in cfg.cameras],
@@ -129,10 +130,10 @@ def bench_load(config: str, overrides: list[str], spec_overrides: dict) -> dict:
     params = [Parameter(k, value=v) for k, v in node_parameters(config, overrides + ['node.after_convergence=refine'])]
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    node = make_node_class()(context=ctx, parameter_overrides=params)
+    node = CalibratorNode(context=ctx, parameter_overrides=params)
     spin, executor = spin_in_thread(node, ctx)  # the executor of `ros2 run sesc_ros calibrator`
     try:
-        child = subprocess.Popen([sys.executable, '-m', 'sesc_ros.bench_load', json.dumps(asdict(spec))],
+        child = subprocess.Popen([sys.executable, '-m', 'sesc_ros.bench.load', json.dumps(asdict(spec))],
                                  stdout=subprocess.PIPE, text=True)
         peak_mb, steps_at, t_first = 0.0, None, None
         while child.poll() is None:
@@ -172,8 +173,8 @@ def bench_load(config: str, overrides: list[str], spec_overrides: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Child-process entry point: ``python -m sesc_ros.bench_load '<LoadSpec as JSON>'``."""
-    parser = argparse.ArgumentParser(prog='sesc_ros.bench_load')
+    """Child-process entry point: ``python -m sesc_ros.bench.load '<LoadSpec as JSON>'``."""
+    parser = argparse.ArgumentParser(prog='sesc_ros.bench.load')
     parser.add_argument('spec')
     raw = json.loads(parser.parse_args(argv).spec)
     raw['cameras'] = [tuple(c) for c in raw['cameras']]

@@ -10,14 +10,14 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from .config import Config, ConfigError, resolve_data_path
+from ..config import Config, ConfigError, resolve_data_path
+from ..sample import Batch
 from .geometry import invert_transform, pose_vector_to_transform
 from .losses.pose_consistency import pose_consistency_loss
 from .losses.smoothness import smoothness_loss
 from .losses.view_synthesis import spatial_loss, temporal_loss
 from .networks import DepthNet, PoseNet
 from .rig import LearnableRig
-from .sample import Batch
 
 
 def _with_length(v: Tensor, length: Tensor, eps: float = 1e-6) -> Tensor:

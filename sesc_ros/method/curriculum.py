@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from .config import StageConfig, TrainConfig
+from ..config import StageConfig, TrainConfig
+from .errors import MethodError
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
     """The table with the config's per-stage overrides applied and skipped stages removed."""
     for name in list(train.skip_stages) + list(train.stages):
         if name not in STAGE_NAMES:
-            raise ValueError(f'train.stages/skip_stages: unknown stage {name!r} (stages: {", ".join(STAGE_NAMES)})')
+            raise MethodError(f'train.stages/skip_stages: unknown stage {name!r} (stages: {", ".join(STAGE_NAMES)})')
     out = []
     for stage in STAGES:
         if stage.name in train.skip_stages:
@@ -63,7 +64,7 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             changes = {k: v for k, v in over.__dict__.items() if k not in ('name', 'schedule') and v}
             settings = replace(settings, **changes)
             if over.schedule and over.schedule not in SCHEDULES:
-                raise ValueError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')
+                raise MethodError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')
             schedule = over.schedule or schedule
         out.append(replace(stage, settings=settings, schedule=schedule))
     return out

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from . import bag_messages as bm
-from .groundtruth import GroundTruth, GroundTruthCamera, write_ground_truth
+from ..ingest import bag_messages as bm
+from ..outputs.groundtruth import GroundTruth, GroundTruthCamera, write_ground_truth
 
 CAMERAS = ('image_02', 'image_03')  # left / right rectified colour cameras; image_02 is the reference
 BASE_FRAME = 'base_link'            # the OXTS (IMU/GPS) frame

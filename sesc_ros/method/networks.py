@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from .config import ModelConfig
+from ..config import ModelConfig
 
 _MEAN = torch.tensor([0.45, 0.45, 0.45]).view(1, 3, 1, 1)
 _STD = torch.tensor([0.225, 0.225, 0.225]).view(1, 3, 1, 1)

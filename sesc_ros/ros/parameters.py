@@ -10,8 +10,8 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .config import CameraConfig, Config, StageConfig, config_from_dict
-from .curriculum import STAGE_NAMES
+from ..config import CameraConfig, Config, StageConfig, config_from_dict
+from ..method.curriculum import STAGE_NAMES
 
 # parameters that may change while the node runs; everything else needs a restart
 DYNAMIC = {'node.publish_rate_hz', 'node.after_convergence'}

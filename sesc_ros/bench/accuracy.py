@@ -1,8 +1,7 @@
-"""`sesc bench`: speed and accuracy measurements that print figures (not tests)."""
+"""`sesc bench accuracy`: the curriculum on a simulated bag, errors after each stage, ablations, depth."""
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -10,80 +9,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .calibrate import choose_prior, ingest_bag
-from .config import Config
-from .evaluation import depth_metrics, extrinsic_errors, mean_errors
-from .groundtruth import read_ground_truth
-from .ingest.bag_source import open_bag
-
-
-def bench_render(frames: int = 12) -> dict:
-    """Render throughput of one camera of the ddad6 preset at the demo and the paper resolution."""
-    from .sim.render import Renderer
-    from .sim.rigs import ddad6
-    from .sim.trajectory import make_trajectory
-    from .sim.world import build_world
-
-    traj = make_trajectory('urban', 20.0, seed=0)
-    renderer = Renderer(build_world(traj, seed=0))
-    out = {}
-    for w, h in ((160, 96), (640, 384)):
-        cam = ddad6(w, h).cameras[1]
-        renderer.render(cam, traj.pose(1.0) @ cam.T_base_cam)  # warm-up
-        t0 = time.perf_counter()
-        for i in range(frames):
-            renderer.render(cam, traj.pose(1.0 + 0.1 * i) @ cam.T_base_cam)
-        fps = frames / (time.perf_counter() - t0)
-        out[f'{w}x{h}'] = round(fps, 2)
-        print(f'render {w}x{h} (2x2 supersampled + depth): {fps:.2f} images/s on one process')
-    return out
-
-
-def bench_ingest(bag: str, cfg: Config) -> dict:
-    """Frames/s of the full ingest (decode + resize + sync + triplets) against a plain rosbags read."""
-    t0 = time.perf_counter()
-    n = 0
-    with open_bag(bag) as reader:
-        for conn, _, raw in reader.messages():
-            reader.deserialize(raw, conn.msgtype)
-            n += 1
-    plain = time.perf_counter() - t0
-    ing = ingest_bag(bag, cfg, progress=False)
-    images = sum(ing.stats.images.values())
-    out = {'messages': n, 'images': images, 'plain_read_s': round(plain, 3), 'ingest_s': round(ing.seconds, 3),
-           'ingest_images_per_s': round(images / ing.seconds, 1), 'plain_images_per_s': round(images / plain, 1),
-           'ratio_ingest_over_plain_time': round(ing.seconds / plain, 2)}
-    print(json.dumps(out, indent=2))
-    return out
-
-
-def bench_step(bag: str, cfg: Config, steps: int = 25) -> dict:
-    """Trainer step time per stage on a bag's samples (stage 2 is one full-batch step over all)."""
-    from .curriculum import STAGE_NAMES
-    from .trainer import Trainer
-
-    ing = ingest_bag(bag, cfg, progress=False)
-    names = [c.name for c in ing.cfg.cameras]
-    out = {}
-    for stage in STAGE_NAMES:
-        run_cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage],
-                                                 checkpoint_every=0, stage2_guard=False))
-        trainer = Trainer(run_cfg, names, ing.samples, prior=ing.cams.prior_extrinsics())
-        trainer.stages[0] = replace(trainer.stages[0], settings=replace(trainer.stages[0].settings, steps=steps + 3))
-        for _ in range(3):  # warm-up (first-step allocations, stage 2's ego-motion cache)
-            trainer.step()
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            trainer.step()
-        out[stage] = round((time.perf_counter() - t0) / steps, 4)
-        print(f'{stage:<12} {out[stage]:.3f} s/step ({len(names)} cameras, '
-              f'{ing.cfg.model.width}x{ing.cfg.model.height}, batch {ing.cfg.train.batch_size}, '
-              f'{torch.get_num_threads()} thread(s), {trainer.device})')
-    return out
+from ..calibrate import choose_prior, ingest_bag
+from ..config import Config
+from ..outputs.evaluation import depth_metrics, extrinsic_errors, mean_errors
+from ..outputs.groundtruth import read_ground_truth
 
 
 def _run_variant(ing, cfg: Config, prior, skip: list[str], gt) -> dict:
-    from .trainer import Trainer
+    from ..method.trainer import Trainer
 
     tcfg = replace(cfg.train, skip_stages=list(cfg.train.skip_stages) + skip)
     run_cfg = replace(cfg, train=tcfg)
@@ -112,7 +45,7 @@ def _run_variant(ing, cfg: Config, prior, skip: list[str], gt) -> dict:
 
 def bench_accuracy(bag: str, cfg: Config, use_prior: bool, ablations: bool = True, depth: bool = False) -> dict:
     """The curriculum on a simulated bag, errors after each stage, and the paper's ablations."""
-    from .calibrate import ground_truth_for
+    from ..calibrate import ground_truth_for
 
     ing = ingest_bag(bag, cfg, progress=False)
     gt = ground_truth_for(read_ground_truth(Path(bag) / 'ground_truth.yaml'), ing.cams)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .transforms import rotation_angle_deg
+from ..transforms import rotation_angle_deg
 
 
 @dataclass(frozen=True)

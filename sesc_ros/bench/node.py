@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .config import apply_overrides
+from ..config import apply_overrides
 
 
 def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, timeout_s: float = 1800.0,
@@ -28,13 +28,14 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
-    from .calibrate import ground_truth_for
-    from .config import load_config
-    from .evaluation import extrinsic_errors, format_table, mean_errors
-    from .groundtruth import read_ground_truth
-    from .ingest.bag_source import open_bag, resolve_cameras
-    from .node import make_node_class, spin_in_thread, stop_spinning
-    from .results import write_calibration_file
+    from ..calibrate import ground_truth_for
+    from ..config import load_config
+    from ..ingest.bag_source import open_bag, resolve_cameras
+    from ..outputs.evaluation import extrinsic_errors, format_table, mean_errors
+    from ..outputs.groundtruth import read_ground_truth
+    from ..outputs.results import write_calibration_file
+    from ..ros.executor import spin_in_thread, stop_spinning
+    from ..ros.node import CalibratorNode
 
     cfg = load_config(config, overrides)
     extra = [f'node.save_dir={out_dir}', 'node.input_qos=reliable', 'node.after_convergence=idle']
@@ -50,7 +51,7 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
     params = [Parameter(k, value=v) for k, v in node_parameters(config, overrides + extra)]
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    node = make_node_class()(context=ctx, parameter_overrides=params)
+    node = CalibratorNode(context=ctx, parameter_overrides=params)
     spin_thread, executor = spin_in_thread(node, ctx)
     player = rclpy.create_node('sesc_bench_player', context=ctx)
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

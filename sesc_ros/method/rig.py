@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from .errors import MethodError
 from .geometry import euler_to_matrix, make_transform, matrix_to_euler
 
 BACKWARD_EULER = (math.pi, 0.0, math.pi)  # a 180 deg turn about the camera's y axis
@@ -21,7 +22,7 @@ class LearnableRig(nn.Module):
                  prior: dict[str, np.ndarray] | None = None, sequences: int = 1) -> None:
         super().__init__()
         if reference not in names:
-            raise ValueError(f'reference: {reference!r} not among cameras {names}')
+            raise MethodError(f'reference: {reference!r} not among cameras {names}')
         self.names, self.reference = list(names), reference
         self.others = [n for n in names if n != reference]
         euler = torch.zeros(len(self.others), 3, dtype=torch.float64)

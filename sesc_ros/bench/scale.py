@@ -19,13 +19,13 @@ import cv2
 import numpy as np
 import torch
 
-from .calibrate import ingest_bag
-from .config import Config
-from .geometry import matrix_to_axis_angle
-from .groundtruth import read_ground_truth
-from .losses.view_synthesis import temporal_loss
-from .sample import collate
-from .trainer import Trainer
+from ..calibrate import ingest_bag
+from ..config import Config
+from ..method.geometry import matrix_to_axis_angle
+from ..method.losses.view_synthesis import temporal_loss
+from ..method.trainer import Trainer
+from ..outputs.groundtruth import read_ground_truth
+from ..sample import collate
 
 SCALES = (0.92, 0.94, 0.96, 0.98, 1.0, 1.02, 1.04, 1.06, 1.08)
 

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .transforms import quaternion_from_matrix
+from ..transforms import quaternion_from_matrix
+from .errors import OutputError
 
 FORMAT = 'sesc_ground_truth/1'
 DIRECTION = ('T_cam_from_ref (E_i) maps points from the reference camera optical frame into camera i; '
@@ -84,7 +85,7 @@ def read_ground_truth(path: Path) -> GroundTruth:
         raise FileNotFoundError(f'ground truth: {path} does not exist')
     doc = yaml.safe_load(path.read_text()) or {}
     if doc.get('format') != FORMAT:
-        raise ValueError(f'ground truth {path}: format must be {FORMAT!r}, got {doc.get("format")!r}')
+        raise OutputError(f'ground truth {path}: format must be {FORMAT!r}, got {doc.get("format")!r}')
     cams = []
     for c in doc['cameras']:
         cams.append(GroundTruthCamera(

@@ -11,10 +11,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..method.trainer import Snapshot
+from ..transforms import matrix_from_quaternion, quaternion_from_matrix, rotation_angle_deg, rpy_from_matrix, transform
+from .errors import OutputError
 from .evaluation import CameraError, extrinsic_errors, format_table, mean_errors
 from .groundtruth import GroundTruth
-from .trainer import Snapshot
-from .transforms import matrix_from_quaternion, quaternion_from_matrix, rotation_angle_deg, rpy_from_matrix, transform
 
 FORMAT = 'sesc_calibration/1'
 DIRECTION = ('pose_in_ref: pose of the camera optical frame in the reference camera optical frame '
@@ -205,7 +206,7 @@ def read_calibration(path: Path) -> tuple[str, dict[str, np.ndarray]]:
         raise FileNotFoundError(f'result: {path} does not exist')
     doc = yaml.safe_load(path.read_text()) or {}
     if doc.get('format') != FORMAT:
-        raise ValueError(f'result {path}: format must be {FORMAT!r}, got {doc.get("format")!r}')
+        raise OutputError(f'result {path}: format must be {FORMAT!r}, got {doc.get("format")!r}')
     out = {}
     for c in doc['cameras']:
         if 'T_cam_from_ref' in c:
@@ -226,10 +227,10 @@ def load_prior(path: str | Path, reference: str, names: list[str]) -> tuple[dict
     try:
         file_ref, T = read_calibration(Path(path))
     except (OSError, ValueError, KeyError) as exc:
-        raise ValueError(f'ingest.prior_file: {exc}') from None
+        raise OutputError(f'ingest.prior_file: {exc}') from None
     if reference != file_ref:
         if reference not in T:
-            raise ValueError(f'ingest.prior_file: {path} has reference {file_ref!r} and no camera {reference!r} '
+            raise OutputError(f'ingest.prior_file: {path} has reference {file_ref!r} and no camera {reference!r} '
                              f'to re-express it in')
         to_file_ref = np.linalg.inv(T[reference])  # T_fileref_from_ref
         T = {n: E @ to_file_ref for n, E in T.items()}
@@ -240,7 +241,7 @@ def load_prior(path: str | Path, reference: str, names: list[str]) -> tuple[dict
 def evaluate_table(result: Path, gt: GroundTruth) -> tuple[str, list[CameraError]]:
     reference, pred = read_calibration(result)
     if reference != gt.reference:
-        raise ValueError(f'result reference {reference!r} differs from the ground truth reference {gt.reference!r}')
+        raise OutputError(f'result reference {reference!r} differs from the ground truth reference {gt.reference!r}')
     errs = extrinsic_errors(pred, gt.extrinsics(), reference)
     return format_table(errs, f'errors of {result} against ground truth (T_cam<-ref, reference {reference})'), errs
 

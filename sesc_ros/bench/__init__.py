@@ -1,0 +1,1 @@
+"""Benchmarks behind `sesc bench ...`: each module measures one thing and prints figures (not tests)."""

@@ -1,0 +1,90 @@
+"""Windows of the extrinsics, losses and motion over the last steps: early stopping and the verdict."""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+
+from ..transforms import rotation_angle_deg
+from .curriculum import Stage
+from .snapshot import Quality
+
+TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
+
+
+class ConvergenceMonitor:
+    """Keeps the last ``window`` steps; says whether a stage may stop and whether "converged" holds."""
+
+    def __init__(self, window: int) -> None:
+        self.history: collections.deque = collections.deque(maxlen=window + 1)  # extrinsics per step
+        self.loss_history: collections.deque = collections.deque(maxlen=window)
+        self.motion_history: collections.deque = collections.deque(maxlen=window)  # (speed, yaw rate)
+
+    def record(self, extrinsics: dict[str, np.ndarray], loss: float) -> None:
+        self.history.append(extrinsics)
+        self.loss_history.append(loss)
+
+    def record_motion(self, samples) -> None:
+        self.motion_history.extend((s.speed, s.yaw_rate) for s in samples)
+
+    def clear_window(self) -> None:
+        """A new stage starts a new window (motion is kept: it describes the data, not the stage)."""
+        self.history.clear()
+        self.loss_history.clear()
+
+    def window_change(self) -> tuple[dict[str, float], dict[str, float]]:
+        """Rotation [deg] and translation [m] change of each camera from the window's first step to its last."""
+        if len(self.history) < 2:
+            return {}, {}
+        a, b = self.history[0], self.history[-1]
+        rot = {n: rotation_angle_deg(a[n][:3, :3], b[n][:3, :3]) for n in b}
+        trans = {n: float(np.linalg.norm(a[n][:3, 3] - b[n][:3, 3])) for n in b}
+        return rot, trans
+
+    def stage_converged(self, stage: Stage, stage_step: int) -> bool:
+        s = stage.settings
+        if not (s.tol_deg or s.tol_m) or stage_step < max(s.min_steps, self.history.maxlen or 1):
+            return False
+        rot, trans = self.window_change()
+        return (not s.tol_deg or max(rot.values()) < s.tol_deg) and (not s.tol_m or max(trans.values()) < s.tol_m)
+
+    def quality(self) -> Quality:
+        """The window's signals; the caller adds the verdict."""
+        q = Quality()
+        q.rot_change_deg, q.trans_change_m = self.window_change()
+        if len(self.history) >= 2:
+            last = self.history[-1]
+            for n in last:
+                rots = [rotation_angle_deg(h[n][:3, :3], last[n][:3, :3]) for h in self.history]
+                q.rot_spread_deg[n] = float(np.sqrt(np.mean(np.square(rots))))
+                q.trans_spread_m[n] = float(np.linalg.norm(np.std([h[n][:3, 3] for h in self.history], axis=0)))
+        if len(self.loss_history) >= 4:
+            y = np.asarray(self.loss_history)
+            slope = np.polyfit(np.arange(len(y)), y, 1)[0]
+            q.loss_trend = float(slope * len(y) / (abs(y.mean()) + 1e-12))
+        if self.motion_history:
+            m = np.asarray(self.motion_history)
+            q.mean_speed = float(np.abs(m[:, 0]).mean())
+            q.turning_fraction = float((np.abs(m[:, 1]) > TURNING_YAW_RATE).mean())
+        return q
+
+
+def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name: str,
+                        min_speed: float) -> tuple[bool, str]:
+    """Converged only when the curriculum is done, the estimate is still and the drive excited it."""
+    if global_step == 0:
+        return False, 'not started'
+    if q.mean_speed < min_speed:
+        return False, 'vehicle (nearly) stopped: no supervision'
+    if q.turning_fraction < 0.1:
+        return False, ('straight-line driving only: roll about the direction of travel and translation '
+                       'are unobservable')
+    if not finished:
+        return False, f'curriculum running (stage {stage_name})'
+    rot = max(q.rot_change_deg.values(), default=math.inf)
+    trans = max(q.trans_change_m.values(), default=math.inf)
+    if rot > 0.05 or trans > 0.01:
+        return False, f'still moving: {rot:.3f} deg / {trans:.4f} m over the last window'
+    return True, 'curriculum complete, parameters stable, motion sufficiently exciting'

@@ -1,0 +1,115 @@
+"""Stage 2: the full-batch rotation fit to the frozen pose net's ego-motion, and the guard after it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..config import TrainConfig
+from ..sample import Sample, collate
+from .geometry import make_transform
+from .losses.pose_consistency import eliminate_translation, pose_consistency_loss, rotation_fit, yaw_gain
+from .model import SescModel
+
+MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
+MIN_EGO_ROTATION_DEG = 0.1  # guard: RMS ego-rotation per frame below which roll is undetermined
+BLIND_POSE_NET_RATIO = 0.5  # guard: pose net follows less than this share of the odometry's yaw
+MAX_DIRECTION_RES_DEG = 20.0  # guard: direction-of-travel residual that no rigid rig leaves
+
+
+def signed_yaw(s: Sample, ref: int) -> tuple[float, float]:
+    """Yaw turned from frame t to t-1 and to t+1 [rad], from the odometry (0 when it gives none)."""
+    # without a turn from ingest: |yaw rate| x the frame interval (distance / speed)
+    turned = s.turn[ref] if s.turn is not None else abs(s.yaw_rate) * s.dist[ref] / max(abs(s.speed), 1e-3)
+    sign = math.copysign(1.0, s.yaw_rate)
+    return -sign * float(turned[0]), sign * float(turned[1])
+
+
+class RotationStage:
+    """Holds stage 2's ego-motion cache, the rotations it started from, and the guard's verdict."""
+
+    def __init__(self) -> None:
+        self.motion: Tensor | None = None        # (M, N, 2, 4, 4) ego-motion of the samples, float64
+        self.fit_start: Tensor | None = None     # rig rotations when stage 2 began (the guard's fallback)
+        self.odometry_yaw: Tensor | None = None  # (M, 2) signed yaw turned to frames t-1 / t+1
+        self.verdict: dict[str, dict] = {}       # the guard's verdict per camera
+
+    def motion_cache(self, model: SescModel, source: Sequence[Sample], seed: int, device,
+                     on_samples=None) -> Tensor:
+        """Ego-motion of every sample (up to MAX_MOTION_SAMPLES) from the frozen pose net, float64."""
+        if self.motion is None:
+            n = len(source)
+            idx = np.arange(n)
+            if n > MAX_MOTION_SAMPLES:
+                idx = np.sort(np.random.default_rng(seed).choice(n, MAX_MOTION_SAMPLES, replace=False))
+            chunks = []
+            model.pose_net.eval()
+            ref = model.ref_index
+            with torch.no_grad():
+                yaw = []
+                for a in range(0, len(idx), 8):
+                    samples = [source[int(i)] for i in idx[a:a + 8]]
+                    chunks.append(model.predict_poses(collate(samples, device)).double())
+                    if on_samples is not None:
+                        on_samples(samples)
+                    yaw += [signed_yaw(s, ref) for s in samples]
+            self.motion = torch.cat(chunks)
+            self.odometry_yaw = torch.tensor(yaw, dtype=torch.float64)
+        return self.motion
+
+    def loss(self, model: SescModel, tc: TrainConfig) -> tuple[Tensor, dict[str, Tensor]]:
+        """Pose consistency over the cached ego-motion, translations eliminated in closed form."""
+        assert self.motion is not None, 'motion_cache first'
+        P = self.motion
+        rig, ref = model.rig, model.ref_index
+        R = rig.rotations()
+        t = eliminate_translation(R, P, ref, rig.translations().detach())
+        return pose_consistency_loss(make_transform(R, t), P, ref, tc.pose_rot_weight, tc.pose_trans_weight)
+
+    def guard(self, model: SescModel, enabled: bool) -> None:
+        """End of stage 2: keep the starting rotations where the ego-motion cannot determine them.
+
+        The fit always lowers the loss, even on an untrained pose net (seen: a stereo rig went
+        1.8 -> 14.6 deg after 5 stage-1 steps; its ego-motion barely rotates, so roll about the
+        direction of travel is free). All cameras keep their start when the reference's
+        ego-rotation follows less than half of the odometry's turning with one consistent axis
+        (``yaw_gain``: the net is blind to turning, or has the odometry's angle but not the axis) or
+        is below MIN_EGO_ROTATION_DEG per frame (nothing determines roll); a camera keeps its start when
+        its direction of travel misses the reference's by more than any rigid rig allows.
+        """
+        assert self.motion is not None, 'motion_cache first'
+        rig, ref = model.rig, model.ref_index
+        P = self.motion
+        with torch.no_grad():
+            rot_res, dir_res, magnitude = rotation_fit(rig.rotations(), P, ref)
+        seen = math.degrees(float(magnitude))
+        yaw = self.odometry_yaw
+        expected = math.degrees(float(yaw.square().mean().sqrt())) if yaw is not None else None
+        gain = yaw_gain(P[:, ref, :, :3, :3], yaw) if expected is not None and expected > 0 else None
+        if expected is not None and expected >= MIN_EGO_ROTATION_DEG and gain < BLIND_POSE_NET_RATIO:
+            rig_reason = (f'pose net follows {gain:.2f} of the odometry\'s {expected:.3f} deg/frame of turning: '
+                          'not trained enough')
+        elif seen < MIN_EGO_ROTATION_DEG:
+            rig_reason = f'{seen:.3f} deg/frame of ego-rotation: too little turning to determine roll'
+        else:
+            rig_reason = ''
+        for i, name in enumerate(rig.others):
+            k = rig.names.index(name)
+            direction = math.degrees(float(dir_res[k]))
+            reason = rig_reason or (f'direction of travel {direction:.1f} deg off: fits no rigid rig'
+                                    if direction > MAX_DIRECTION_RES_DEG else '')
+            kept = bool(enabled and reason and self.fit_start is not None)
+            if kept:
+                with torch.no_grad():
+                    rig.euler[i] = self.fit_start[i]
+            self.verdict[name] = {'rotation_residual_deg': round(math.degrees(float(rot_res[k])), 4),
+                                  'rotation_residual_ratio': round(float(rot_res[k] / magnitude.clamp_min(1e-12)), 4),
+                                  'direction_residual_deg': round(direction, 3),
+                                  'ego_rotation_deg': round(seen, 4),
+                                  'odometry_rotation_deg': round(expected, 4) if expected is not None else None,
+                                  'yaw_gain': round(gain, 4) if gain is not None else None,
+                                  'kept_start': kept, 'reason': reason or 'ego-motion consistent'}

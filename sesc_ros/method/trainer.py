@@ -1,0 +1,269 @@
+"""Steps the curriculum over rig samples: stage control, one optimisation step, thread-safe snapshots.
+
+Stage 2's fit and guard live in rotation_stage.py, the convergence signals in convergence.py,
+checkpoint files in checkpoints.py, the background thread in trainer_thread.py.
+"""
+
+from __future__ import annotations
+
+import collections
+import importlib
+import math
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..config import Config, resolve_data_path
+from ..sample import Sample, collate
+from . import checkpoints
+from .convergence import ConvergenceMonitor, convergence_verdict
+from .curriculum import Stage, build_curriculum
+from .model import SescModel
+from .networks import select_device
+from .rig import LearnableRig
+from .rotation_stage import RotationStage
+from .snapshot import Quality, Snapshot
+
+MAX_LOG_ROWS = 20_000
+POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
+
+__all__ = ['Quality', 'Snapshot', 'Trainer']
+
+
+class Trainer:
+    def __init__(self, cfg: Config, names: list[str], source: Sequence[Sample],
+                 prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None,
+                 sequences: int = 1) -> None:
+        """``sequences`` > 1 with train.sequence_residuals: samples carry a sequence index and each
+        sequence gets its own small residual on the shared rig."""
+        self.cfg = cfg
+        torch.set_num_threads(cfg.train.threads)
+        # torch.optim imports torch._dynamo on the first optimiser (about 2 s, holding the import
+        # lock and the GIL): pay it here, before a live node's callbacks depend on the GIL
+        importlib.import_module('torch._dynamo')
+        self.device = select_device(cfg.train.device)
+        backward = {c.name: c.backward for c in cfg.cameras}
+        torch.manual_seed(cfg.train.seed)
+        self.rig = LearnableRig(names, cfg.reference_name, backward, prior,
+                                sequences if cfg.train.sequence_residuals else 1)
+        self.model = SescModel(cfg, self.rig).to(self.device)
+        self.model.init_pose_bias()
+        self.stages: list[Stage] = build_curriculum(cfg.train)
+        self.source = source
+        self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
+        self.stage_index, self.stage_step, self.global_step, self.samples_seen = 0, 0, 0, 0
+        self.optimizer: torch.optim.Optimizer | None = None
+        self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
+        self.stage2 = RotationStage()
+        self.monitor = ConvergenceMonitor(cfg.train.window)
+        # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
+        self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
+        self._lock = threading.Lock()
+        self._snapshot = self._make_snapshot({}, 0.0)
+        if cfg.train.init_checkpoint:
+            self.load_networks(resolve_data_path(cfg.train.init_checkpoint))
+
+    # ---- stage handling -------------------------------------------------------------------------
+    @property
+    def finished(self) -> bool:
+        return self.stage_index >= len(self.stages)
+
+    @property
+    def stage(self) -> Stage:
+        return self.stages[min(self.stage_index, len(self.stages) - 1)]
+
+    @property
+    def rotation_fit(self) -> dict[str, dict]:
+        """Stage 2's guard verdict per camera (empty before stage 2 ends)."""
+        return self.stage2.verdict
+
+    def configure_stage(self) -> None:
+        """Freeze / unfreeze modules and build the optimiser of the current stage (paper Table I)."""
+        stage, m = self.stage, self.model
+        m.rotation_from_odometry = self.cfg.train.rotation_from_odometry and not (
+            stage.name == 'monodepth' and not self.cfg.train.init_checkpoint)
+        for module, train in ((m.depth_net, stage.train_depth), (m.pose_net, stage.train_pose)):
+            module.train(train)  # frozen: BatchNorm in eval mode, no optimiser
+            for p in module.parameters():
+                p.requires_grad_(train)
+        m.pose_bias.requires_grad_(stage.train_pose)
+        learn_K = self.cfg.train.learn_intrinsics and not stage.full_batch_motion  # SESC(I): every stage but 2
+        m.intrinsics_delta.requires_grad_(learn_K)
+        rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
+        if stage.full_batch_motion and self.stage2.fit_start is None:
+            self.stage2.fit_start = m.rig.euler.detach().clone()
+        for p in m.rig.parameters():
+            p.requires_grad_(stage.train_extrinsics and any(p is q for q in rig_params))
+        s = stage.settings
+        groups = []
+        if stage.train_depth:
+            groups.append({'params': list(m.depth_net.parameters()), 'lr': s.lr_nets})
+        if stage.train_pose:
+            groups.append({'params': list(m.pose_net.parameters()), 'lr': s.lr_nets})
+            groups.append({'params': [m.pose_bias], 'lr': s.lr_nets * POSE_BIAS_LR_FACTOR})
+        if stage.train_extrinsics:
+            groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
+        if learn_K:
+            groups.append({'params': [m.intrinsics_delta], 'lr': self.cfg.train.lr_intrinsics})
+        self.optimizer = (torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups))
+        self.scheduler = None
+        if stage.schedule == 'cosine':
+            self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
+                self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
+
+    def _advance(self) -> None:
+        if self.stage.full_batch_motion:
+            self.stage2.guard(self.model, self.cfg.train.stage2_guard)
+        # Stage 2 keeps the rig's translations: the least-squares translations it optimises against
+        # amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the rotations.
+        self.stage2.motion = None
+        self.stage_index += 1
+        self.stage_step = 0
+        self.optimizer = None
+        if not self.finished:  # the last stage's window stays for the final quality signals
+            self.monitor.clear_window()
+        self.save_checkpoint()
+
+    # ---- one step -------------------------------------------------------------------------------
+    def _stage_terms(self, stage: Stage) -> tuple[dict[str, torch.Tensor], list[Sample]]:
+        """The current stage's loss terms: stage 2 over the cached ego-motion, others on a batch."""
+        tc = self.cfg.train
+        if stage.full_batch_motion:
+            self.stage2.motion_cache(self.model, self.source, tc.seed, self.device, self.monitor.record_motion)
+            pc, parts = self.stage2.loss(self.model, tc)
+            return {'pose_consistency': pc.float(), **{k: v.float() for k, v in parts.items()}}, []
+        rng = np.random.default_rng([tc.seed, self.global_step])
+        picks = rng.integers(len(self.source), size=tc.batch_size)
+        samples = [self.source[int(i)] for i in picks]
+        batch = collate(samples, self.device)
+        out = self.model(batch, with_depth=stage.needs_depth, grad_pose=stage.train_pose,
+                         grad_depth=stage.train_depth)
+        return self.model.losses(batch, out, stage.losses), samples
+
+    def step(self) -> dict[str, float]:
+        """One optimisation step of the current stage; returns its losses."""
+        if self.finished:
+            raise RuntimeError('curriculum finished')
+        if len(self.source) == 0:
+            raise RuntimeError('no samples to train on')
+        stage = self.stage
+        if self.optimizer is None:
+            self.configure_stage()
+        t0 = time.perf_counter()
+        tc = self.cfg.train
+        torch.manual_seed(tc.seed * 1_000_003 + self.global_step)
+        terms, samples = self._stage_terms(stage)
+        # in the terms' own order: a set's order changes with the process's string hash seed
+        loss = sum(v for k, v in terms.items() if k in stage.losses or k == 'sequence_residual')
+        assert self.optimizer is not None
+        self.optimizer.zero_grad(set_to_none=True)
+        if isinstance(loss, torch.Tensor) and loss.requires_grad:
+            loss.backward()
+            params = [p for g in self.optimizer.param_groups for p in g['params']]
+            torch.nn.utils.clip_grad_value_(params, tc.grad_clip)
+            self.optimizer.step()
+            if self.scheduler is not None:
+                self.scheduler.step()
+        losses = {k: float(v.detach()) for k, v in terms.items()}
+        losses['total'] = float(loss.detach()) if isinstance(loss, torch.Tensor) else float(loss)
+        if not all(math.isfinite(v) for v in losses.values()):
+            raise FloatingPointError(f'non-finite loss in stage {stage.name}: {losses}')
+        self.stage_step += 1
+        self.global_step += 1
+        self.samples_seen += len(samples)
+        E = self.rig.as_numpy()
+        self.monitor.record(E, losses['total'])
+        self.monitor.record_motion(samples)
+        row = {'stage': stage.name, 'global_step': self.global_step, 'losses': losses,
+               'extrinsics': {n: e.tolist() for n, e in E.items()}}
+        with self._lock:
+            self.log.append(row)
+        dt = time.perf_counter() - t0
+        done = self.stage_step >= stage.settings.steps or self.monitor.stage_converged(stage, self.stage_step)
+        with self._lock:
+            self._snapshot = self._make_snapshot(losses, dt)
+        if self.checkpoint_dir and tc.checkpoint_every and self.global_step % tc.checkpoint_every == 0:
+            self.save_checkpoint()
+        if done:
+            self._advance()
+            with self._lock:
+                self._snapshot = self._make_snapshot(losses, dt)
+        return losses
+
+    def run(self, stop: threading.Event | None = None,
+            on_step: Callable[[Snapshot], None] | None = None) -> Snapshot:
+        """Run the remaining curriculum in the calling thread (stops early when ``stop`` is set)."""
+        while not self.finished and not (stop and stop.is_set()):
+            self.step()
+            if on_step:
+                on_step(self.snapshot())
+        return self.snapshot()
+
+    def continue_refining(self, steps: int) -> None:
+        """After the curriculum: re-open the last stage for ``steps`` more steps (live refinement)."""
+        if not self.finished:
+            return
+        last = self.stages[-1]
+        self.stages[-1] = replace(last, settings=replace(last.settings, steps=steps))
+        self.stage_index = len(self.stages) - 1
+        self.stage_step = 0
+        self.optimizer = None
+
+    # ---- signals --------------------------------------------------------------------------------
+    def quality(self) -> Quality:
+        q = self.monitor.quality()
+        q.rotation_fit = {n: dict(v) for n, v in self.stage2.verdict.items()}
+        q.converged, q.reason = convergence_verdict(q, self.global_step, self.finished, self.stage.name,
+                                                    self.cfg.ingest.min_speed)
+        return q
+
+    def _make_snapshot(self, losses: dict[str, float], dt: float) -> Snapshot:
+        intrinsics = {}
+        if self.cfg.train.learn_intrinsics:
+            d = self.model.intrinsics_delta.detach().cpu().double().numpy()
+            intrinsics = {n: {'fx_scale': float(np.exp(d[i, 0])), 'fy_scale': float(np.exp(d[i, 1])),
+                              'cx_shift_of_width': float(d[i, 2]), 'cy_shift_of_height': float(d[i, 3])}
+                          for i, n in enumerate(self.rig.names)}
+        return Snapshot(self.stage.name if not self.finished else 'done', self.stage_index, self.stage_step,
+                        self.global_step, self.finished, self.rig.as_numpy(), dict(losses), self.quality(),
+                        dt, self.samples_seen, intrinsics=intrinsics,
+                        sequence_extrinsics=self.rig.sequence_extrinsics())
+
+    def log_rows(self) -> list[dict]:
+        """A copy of the per-step log, safe while the trainer thread runs."""
+        with self._lock:
+            return list(self.log)
+
+    def snapshot(self) -> Snapshot:
+        with self._lock:
+            return self._snapshot
+
+    # ---- checkpoints (file formats in checkpoints.py) --------------------------------------------
+    def state_dict(self) -> dict:
+        return checkpoints.trainer_state(self)
+
+    def save_checkpoint(self, path: str | Path | None = None) -> Path | None:
+        """Atomic write of the whole state to ``path`` (default <checkpoint_dir>/checkpoint.pt)."""
+        if path is None:
+            if self.checkpoint_dir is None:
+                return None
+            path = self.checkpoint_dir / 'checkpoint.pt'
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return checkpoints.atomic_save(self.state_dict(), path)
+
+    def load_checkpoint(self, path: str | Path) -> None:
+        checkpoints.restore_trainer_state(self, path)
+        with self._lock:
+            self._snapshot = self._make_snapshot({}, 0.0)
+
+    def save_networks(self, path: str | Path) -> None:
+        checkpoints.save_networks(self.model, self.rig.names, path)
+
+    def load_networks(self, path: str | Path) -> None:
+        checkpoints.load_networks(self.model, self.rig.names, path, self.device)

@@ -1,0 +1,208 @@
+"""The `calibrator` rclpy node: decode-and-enqueue callbacks, a background trainer, a publish timer.
+
+Callbacks only decode and enqueue into the shared ingest pipeline; a background thread runs the
+curriculum; a timer publishes the latest snapshot on /sesc/extrinsics and /diagnostics. The entry
+point (`ros2 run sesc_ros calibrator`) is in main.py, which answers --help without importing this.
+"""
+
+from __future__ import annotations
+
+import collections
+import sys
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TransformStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from std_srvs.srv import Trigger
+
+from ..ingest.decode import DecodeError, ImagePreparer, decode_camera_info, decode_velocity, stamp_ns
+from ..ingest.pipeline import OWN_DISTANCE, VEHICLE_DISTANCE, IngestPipeline, configured_levers
+from ..ingest.sample_buffer import SampleBuffer
+from ..method.trainer import Trainer
+from ..method.trainer_thread import TrainerThread
+from ..outputs.results import describe_prior, load_prior, write_results
+from ..transforms import quaternion_from_matrix
+from .diagnostics import trainer_diagnostics
+from .parameters import declare_config
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # not shipped as a PyPI wheel; present on every real ROS 2 install
+    TFMessage = None
+
+
+class CalibratorNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__('calibrator', **kwargs)
+        self.cfg = declare_config(self)
+        # the trainer thread holds the GIL between torch ops; with Python's default 5 ms switch
+        # interval every callback waits that long per GIL hand-over and DDS queues overflow
+        sys.setswitchinterval(self.cfg.node.gil_switch_ms * 1e-3)
+        if not self.cfg.cameras:
+            raise ValueError('parameter cameras.names is empty: configure the rig (see config/ddad6.yaml)')
+        self.names = [c.name for c in self.cfg.cameras]
+        self.frame = {c.name: c.frame_id for c in self.cfg.cameras}
+        self.reference = self.cfg.reference_name
+        self.buffer = SampleBuffer(int(self.cfg.ingest.max_buffer_mb * 1e6))
+        levers = configured_levers(self.cfg)
+        self.pipeline = IngestPipeline(self.names, self.reference, self.cfg.ingest, self.buffer.append,
+                                       levers=levers)
+        self.get_logger().info(OWN_DISTANCE + ' (cameras.<name>.position)' if levers else
+                               VEHICLE_DISTANCE + ' (set cameras.<name>.position for the lever arm)')
+        self.preparers: dict[str, ImagePreparer] = {}
+        self.last_image: dict[str, float] = {}
+        self.last_velocity: tuple[float, float] | None = None  # (speed, wall time)
+        self.callback_seconds: collections.deque[float] = collections.deque(maxlen=100_000)  # image callbacks
+        self.prior = None
+        if self.cfg.ingest.prior_file:
+            self.prior, missing = load_prior(self.cfg.ingest.prior_file, self.reference, self.names)
+            self.get_logger().info(describe_prior(self.cfg.ingest.prior_file, missing))
+        self._start_trainer()
+        if self.cfg.node.load_on_start:
+            self.trainer.load_checkpoint(self.cfg.node.load_on_start)
+            self.get_logger().info(f'resumed from {self.cfg.node.load_on_start} at step {self.trainer.global_step}')
+        qos_in = qos_profile_sensor_data if self.cfg.node.input_qos == 'sensor_data' else QoSProfile(
+            depth=50, reliability=ReliabilityPolicy.RELIABLE)  # deep enough for a bag replayed reliably
+        for cam in self.cfg.cameras:
+            compressed = cam.image_topic.endswith('/compressed')
+            self.create_subscription(CompressedImage if compressed else Image, cam.image_topic,
+                                     lambda m, n=cam.name, c=compressed: self._on_image(n, m, c), qos_in)
+            self.create_subscription(CameraInfo, cam.info_topic, lambda m, n=cam.name: self._on_info(n, m), qos_in)
+        odom_type = Odometry
+        if self.cfg.odometry_type.endswith('TwistStamped'):
+            from geometry_msgs.msg import TwistStamped
+            odom_type = TwistStamped
+        self.create_subscription(odom_type, self.cfg.odometry_topic, self._on_velocity, qos_in)
+        # depth = number of cameras and every publish carries all of them: a late subscriber gets
+        # exactly the latest transform of each camera
+        latched = QoSProfile(depth=len(self.names), reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_extrinsics = self.create_publisher(TransformStamped, '/sesc/extrinsics', latched)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub_tf = None
+        if self.cfg.node.publish_tf_static:
+            if TFMessage is None:
+                self.get_logger().error('node.publish_tf_static: tf2_msgs is not installed; /tf_static disabled')
+            else:
+                self.pub_tf = self.create_publisher(TFMessage, '/tf_static', QoSProfile(
+                    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.create_service(Trigger, '~/save', self._on_save)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._published: np.ndarray | None = None
+        self._last_publish = 0.0
+        self.timer = self.create_timer(1.0 / self.cfg.node.publish_rate_hz, self._on_timer)
+        self.get_logger().info(f'calibrating {len(self.names)} cameras (reference {self.reference}) on '
+                               f'{self.trainer.device}; extrinsics on /sesc/extrinsics')
+
+    # ---- trainer lifecycle ------------------------------------------------------------------
+    def _start_trainer(self) -> None:
+        self.trainer = Trainer(self.cfg, self.names, self.buffer, prior=self.prior,
+                               checkpoint_dir=self.cfg.node.save_dir)
+        refine = self.cfg.train.stages.get('end_to_end')
+        steps = 0
+        if self.cfg.node.after_convergence == 'refine':
+            steps = refine.steps if refine and refine.steps else 300
+        self.thread = TrainerThread(self.trainer, min_samples=self.cfg.node.min_samples, refine_steps=steps)
+        self.thread.start()
+
+    def shutdown(self) -> None:
+        self.thread.stop()
+
+    # ---- callbacks: decode and enqueue only -------------------------------------------------
+    def _on_info(self, name: str, msg) -> None:
+        if name in self.preparers:
+            return
+        try:
+            intr = decode_camera_info(msg)
+        except DecodeError as exc:
+            self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
+            return
+        self.preparers[name] = ImagePreparer(intr, self.cfg.model.width, self.cfg.model.height)
+        self.pipeline.set_intrinsics(name, self.preparers[name].K)
+
+    def _on_image(self, name: str, msg, compressed: bool) -> None:
+        t0 = time.monotonic()
+        self.last_image[name] = t0
+        prep = self.preparers.get(name)
+        if prep is None:
+            self.pipeline.drop('no_camera_info')
+            return
+        try:
+            self.pipeline.add_image(name, stamp_ns(msg), prep.from_message(msg, compressed))
+        except DecodeError as exc:
+            self.pipeline.drop(exc.reason)
+            self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
+        self.callback_seconds.append(time.monotonic() - t0)
+
+    def _on_velocity(self, msg) -> None:
+        try:
+            v, w, tilt = decode_velocity(msg, self.cfg.odometry_type)
+        except DecodeError as exc:
+            self.pipeline.drop(exc.reason)
+            return
+        self.last_velocity = (v, time.monotonic())
+        self.pipeline.add_velocity(stamp_ns(msg), v, w, tilt)
+
+    # ---- outputs ----------------------------------------------------------------------------
+    def _transforms(self, snap) -> list:
+        stamp = self.get_clock().now().to_msg()
+        out = []
+        for name in self.names:  # the reference itself too (identity): one message per camera
+            pose = np.linalg.inv(snap.extrinsics[name])  # pose of the camera in the reference frame
+            q = quaternion_from_matrix(pose[:3, :3])
+            msg = TransformStamped()
+            msg.header.stamp = stamp
+            msg.header.frame_id = self.frame[self.reference]
+            msg.child_frame_id = self.frame[name]
+            msg.transform.translation.x, msg.transform.translation.y, msg.transform.translation.z = (
+                float(v) for v in pose[:3, 3])
+            (msg.transform.rotation.x, msg.transform.rotation.y, msg.transform.rotation.z,
+             msg.transform.rotation.w) = (float(v) for v in q)
+            out.append(msg)
+        return out
+
+    def _on_timer(self) -> None:
+        snap = self.trainer.snapshot()
+        stacked = np.stack([snap.extrinsics[n] for n in self.names])
+        now = time.monotonic()
+        changed = self._published is None or not np.allclose(stacked, self._published, atol=1e-9)
+        if changed or now - self._last_publish > 10.0:
+            tfs = self._transforms(snap)
+            for msg in tfs:
+                self.pub_extrinsics.publish(msg)
+            if self.pub_tf is not None:
+                self.pub_tf.publish(TFMessage(transforms=tfs))
+            self._published, self._last_publish = stacked, now
+        self.pub_diag.publish(self._diagnostics(snap))
+
+    def _diagnostics(self, snap) -> DiagnosticArray:
+        out = trainer_diagnostics(self, snap)
+        out.header.stamp = self.get_clock().now().to_msg()
+        return out
+
+    # ---- services ---------------------------------------------------------------------------
+    def _on_save(self, request, response):
+        try:
+            snap = self.trainer.snapshot()
+            data = {'source': 'live', 'ingest': self.pipeline.stats.as_dict(), 'samples_buffered': len(self.buffer),
+                    'samples_seen': snap.samples_seen, 'steps': snap.global_step}
+            write_results(self.cfg.node.save_dir, snap, self.cfg.cameras, self.reference, self.prior, data,
+                          log=self.trainer.log_rows(), stage_names=[s.name for s in self.trainer.stages],
+                          camera_info={n: p.intr for n, p in self.preparers.items()})
+            # the checkpoint is taken on the trainer thread between two steps (never mid-update)
+            self.thread.call(self.trainer.save_checkpoint).result(timeout=120)
+            response.success, response.message = True, f'results written to {self.cfg.node.save_dir}'
+        except Exception as exc:
+            response.success, response.message = False, f'{type(exc).__name__}: {exc}'
+        return response
+
+    def _on_reset(self, request, response):
+        self.thread.stop()
+        self._start_trainer()
+        response.success, response.message = True, 'calibration restarted (buffered samples kept)'
+        return response
