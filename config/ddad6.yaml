@@ -27,5 +27,5 @@ calibrator:
       height: 96
       width: 160
     train:
-      threads: 1
+      threads: 0                   # auto: every core offline, all but one in the live node
       init_checkpoint: checkpoints/stage1_ddad6_96x160.pt

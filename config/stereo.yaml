@@ -13,5 +13,5 @@ calibrator:
       height: 64
       width: 192
     train:
-      threads: 1
+      threads: 0                   # auto: every core offline, all but one in the live node
       init_checkpoint: checkpoints/stage1_ddad6_96x160.pt   # depth/pose nets transfer; fine-tune stage 1

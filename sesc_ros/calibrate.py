@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from .config import Config
@@ -165,6 +166,9 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
             snap = trainer.snapshot()
             if snap.stage_index != current:  # a stage ended (its budget or its convergence test)
                 bar.total = trainer.global_step + sum(s.settings.steps for s in trainer.stages[snap.stage_index:])
+                end = trainer.stage_ends[-1]
+                tqdm.write(f'stage {end["stage"]}: {end["steps"]} of {end["cap"]} steps, {end["reason"]}',
+                           file=sys.stderr)
                 if gt is not None:
                     errs = extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name)
                     tqdm.write(format_table(errs, f'after stage {trainer.stages[current].name} '
@@ -185,7 +189,8 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
                  'samples_seen': snap.samples_seen,
                  'ingest': ing.stats.as_dict() if len(bags) == 1 else [i.stats.as_dict() for i in ings],
                  'ingest_seconds': round(sum(i.seconds for i in ings), 2),
-                 'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step}
+                 'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step,
+                 'stages': trainer.stage_ends, 'threads': torch.get_num_threads()}
     report = write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt,
                            trainer.log_rows(), [s.name for s in trainer.stages], ing.cams.camera_info,
                            sequence_names=[str(b) for b in bags])

@@ -117,7 +117,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == 'step':
         from .bench.step import bench_step
 
-        result = bench_step(args.bag, cfg)
+        result = bench_step(args.bag, cfg, steps=args.steps, profile=args.profile)
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2))
         return 0
@@ -138,7 +138,7 @@ def _bench(args: argparse.Namespace) -> int:
     from .bench.accuracy import bench_accuracy
 
     results = bench_accuracy(args.bag, cfg, use_prior=not args.no_prior, ablations=not args.no_ablations,
-                                   depth=args.depth)
+                             depth=args.depth, plot=args.plot)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2, default=float))
     return 0
@@ -232,6 +232,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument('--depth', action='store_true', help='also depth metrics, SESC vs SESC-dagger (needs depth.npz)')
     b.add_argument('--json', default=None, help='write all figures to this JSON file')
     b.add_argument('--checkpoint', default=None, help='scale: networks of a results folder (its checkpoint.pt)')
+    b.add_argument('--plot', default=None, help='accuracy: write the error-against-time plot (PNG) here')
+    b.add_argument('--steps', type=int, default=25, help='step: timed steps per stage')
+    b.add_argument('--profile', action='store_true',
+                   help='step: also a torch.profiler breakdown (forward / losses / backward / optimiser, top ops)')
     _add_config_args(b)
     b.set_defaults(handler=_bench)
     return parser

@@ -4,6 +4,7 @@ all fill :class:`Config`; the defaults here are the only defaults (the CPU prese
 from __future__ import annotations
 
 import dataclasses
+import os
 import types
 import typing
 from dataclasses import dataclass, field
@@ -78,7 +79,8 @@ class StageConfig:
 @dataclass
 class TrainConfig:
     batch_size: int = 1                    # rig samples (each holds every camera) per step
-    threads: int = 1                       # torch intra-op threads (leave a core for ingest)
+    threads: int = 0                       # torch intra-op threads; 0 = auto: every core offline, all but one
+                                           # in the live node (its callbacks keep a core)
     seed: int = 0
     device: str = 'auto'                   # auto | cpu | cuda[:n]
     grad_clip: float = 10.0
@@ -159,8 +161,10 @@ class Config:
                 raise ConfigError(f'model.{key}: must be a multiple of 32 and at least 64, got {v}')
         if self.odometry_type not in ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/TwistStamped'):
             raise ConfigError(f'odometry_type: {self.odometry_type!r} is not Odometry or TwistStamped')
-        if self.train.batch_size < 1 or self.train.threads < 1:
-            raise ConfigError('train.batch_size/threads: must be >= 1')
+        if self.train.batch_size < 1:
+            raise ConfigError('train.batch_size: must be >= 1')
+        if self.train.threads < 0:
+            raise ConfigError(f'train.threads: 0 (auto) or a positive count, got {self.train.threads}')
         if self.node.input_qos not in ('sensor_data', 'reliable'):
             raise ConfigError(f'node.input_qos: sensor_data or reliable, got {self.node.input_qos!r}')
         if self.node.after_convergence not in ('refine', 'idle'):
@@ -169,6 +173,19 @@ class Config:
             raise ConfigError('node.publish_rate_hz: must be positive')
         if not 0 < self.node.gil_switch_ms <= 100:
             raise ConfigError(f'node.gil_switch_ms: in (0, 100], got {self.node.gil_switch_ms}')
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity, e.g. a container's or taskset's share)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def torch_threads(train: TrainConfig, reserve: int = 0) -> int:
+    """train.threads, or with 0 (auto) every available core less ``reserve`` (at least one)."""
+    return train.threads or max(1, available_cores() - reserve)
 
 
 def resolve_data_path(path: str) -> Path:

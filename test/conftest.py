@@ -36,7 +36,7 @@ def tiny_config():
         m = {'height': 64, 'width': 64, 'encoder_channels': [8, 8, 8, 8, 8], 'encoder_blocks': [1, 1, 1, 1],
              'decoder_channels': [8, 8, 8, 8, 8], 'scales': 1}
         m.update(model or {})
-        return config_from_dict({'cameras': cameras, 'model': m, 'train': train or {}})
+        return config_from_dict({'cameras': cameras, 'model': m, 'train': {'threads': 1, **(train or {})}})
 
     return make
 

@@ -1,19 +1,28 @@
-"""The same losses and extrinsics to the last bit on a fixed seed as the stored reference.
+"""The same losses and extrinsics on a fixed seed as the stored reference, to float tolerance.
 
 The reference (test/data/fixed_seed_reference.json) was recorded with ``python test/fixed_seed.py
---write`` before the package layout moved (issue 12): a refactor that changes no arithmetic passes.
+--write`` before the package layout moved (issue 12), which matched it to the last bit. The batched
+view-synthesis losses (issue 19) sum the same per-pixel values in another order: the first step of
+each stage still matches exactly, later ones within float rounding carried through the optimiser.
 """
 
 import json
+import math
 
+import numpy as np
 from fixed_seed import REFERENCE, sample_bag_run, tiny_run
+
+REL = 1e-4  # measured worst case 7e-6 (a 1e-3 pose-consistency term after two optimiser steps)
 
 
 def _compare(got: dict, want: dict) -> None:
     assert [s['stage'] for s in got['steps']] == [s['stage'] for s in want['steps']]
     for i, (g, w) in enumerate(zip(got['steps'], want['steps'], strict=True)):
-        assert g['losses'] == w['losses'], f'step {i} ({w["stage"]}): {g["losses"]} != {w["losses"]}'
-    assert got['extrinsics'] == want['extrinsics']
+        assert g['losses'].keys() == w['losses'].keys()
+        for k, v in w['losses'].items():
+            assert math.isclose(g['losses'][k], v, rel_tol=REL, abs_tol=1e-9), f'step {i} ({w["stage"]}) {k}'
+    for name, E in want['extrinsics'].items():
+        np.testing.assert_allclose(got['extrinsics'][name], E, rtol=0, atol=1e-7, err_msg=name)
 
 
 def test_tiny_rig_all_four_stages_match_the_stored_losses():

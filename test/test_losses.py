@@ -129,3 +129,105 @@ def test_masked_pixels_do_not_enter_the_photometric_terms(tiny_config, tmp_path)
     cams[0]['mask'] = str(tmp_path / 'missing.png')
     with pytest.raises(ConfigError, match='cameras.front.mask'):
         SescModel(tiny_config(cams), LearnableRig(['front', 'left'], 'front'))
+
+
+def _per_camera_reference(model, batch, out, tc):
+    """The rig's temporal and spatial terms computed one camera and one source view at a time
+    (the definition in METHOD.md; the model batches them)."""
+    from torch.nn import functional as F
+
+    from sesc_ros.method.geometry import invert_transform, warp
+    from sesc_ros.method.losses.photometric import photometric_error
+    from sesc_ros.method.losses.view_synthesis import INVALID
+    from sesc_ros.method.model import _scale_K
+
+    imgs, K = batch.images, batch.K
+    B, N, _, _, H, W = imgs.shape
+    E = model.rig.stacked()
+
+    def masked_mean(best, keep, mask):
+        keep = keep * (mask if mask is not None else 1.0)
+        return (best * keep).sum() / keep.sum().clamp_min(1.0)
+
+    def warp_m(src, d, Kt, Ks, T, m):
+        if m is None:
+            return warp(src, d, Kt, Ks, T)
+        w, v = warp(torch.cat([src, m], 1), d, Kt, Ks, T)
+        return w[:, :-1], v * (w[:, -1:] > 0.999).float()
+
+    mask = [model.masks[c].expand(B, 1, H, W) if model.use_masks else None for c in range(N)]
+    temporal = spatial = 0.0
+    for s, d in enumerate(out.depth):
+        depth = (d if s == 0 else F.interpolate(d, (H, W), mode='bilinear', align_corners=False)).reshape(B, N, 1, H, W)
+        for c in range(N):
+            target = imgs[:, c, 1]
+            reproj, ident = [], []
+            for k, ctx in ((0, imgs[:, c, 0]), (1, imgs[:, c, 2])):
+                w, v = warp_m(ctx, depth[:, c], K[:, c], K[:, c], out.poses[:, c, k], mask[c])
+                err = photometric_error(w, target)
+                reproj.append(torch.where(v > 0, err, torch.full_like(err, INVALID)))
+                ident.append(photometric_error(ctx, target))
+            ident = torch.cat(ident, 1)
+            ident = ident + torch.randn_like(ident) * 1e-5
+            best, _ = torch.cat([ident, *reproj], 1).min(1, keepdim=True)
+            temporal = temporal + masked_mean(best, (best < INVALID).float(), mask[c])
+            if s or not model.neighbors[c]:
+                continue
+            for level in range(tc.spatial_levels):
+                f = 2**level
+
+                def down(x, f=f):
+                    return x if f == 1 else F.avg_pool2d(x, f)
+                errs = []
+                for n in model.neighbors[c]:
+                    E_st = (E[n] @ invert_transform(E[c])).float()
+                    for k, P in ((0, torch.eye(4).expand(B, 4, 4)), (-1, out.poses[:, n, 0]), (1, out.poses[:, n, 1])):
+                        m_s = None if mask[n] is None else (down(mask[n]) > 0.5).float()
+                        w, v = warp_m(down(imgs[:, n, 1 + k]), down(depth[:, c]), _scale_K(K[:, c], f),
+                                      _scale_K(K[:, n], f), P @ E_st, m_s)
+                        err = photometric_error(w, down(target))
+                        errs.append(torch.where(v > 0, err, torch.full_like(err, INVALID)))
+                best, _ = torch.cat(errs, 1).min(1, keepdim=True)
+                h = best.shape[-2]
+                rows = torch.zeros_like(best)
+                rows[..., int(tc.crop_top * h):h - int(tc.crop_bottom * h), :] = 1.0
+                m_t = None if mask[c] is None else (down(mask[c]) > 0.5).float()
+                spatial = spatial + masked_mean(best, (best < INVALID).float() * rows, m_t)
+    return temporal / len(out.depth), tc.spatial_weight * spatial / tc.spatial_levels
+
+
+def test_batched_rig_losses_equal_the_per_camera_definition(tiny_config, tmp_path):
+    """Every camera and source view in one batch (speed) computes the same terms as one warp per
+    camera and view: uneven neighbour lists, masks, two samples, two depth scales, two spatial levels."""
+    import cv2
+    import pytest
+    from conftest import dummy_sample
+
+    from sesc_ros.method.model import Forward, SescModel
+    from sesc_ros.method.rig import LearnableRig
+    from sesc_ros.sample import collate
+
+    mask = np.full((64, 64), 255, np.uint8)
+    mask[48:, :] = 0
+    cv2.imwrite(str(tmp_path / 'm.png'), mask)
+    cams = [{'name': 'a', 'neighbors': ['b', 'c']}, {'name': 'b', 'neighbors': ['a'], 'mask': str(tmp_path / 'm.png')},
+            {'name': 'c', 'neighbors': []}, {'name': 'd', 'neighbors': ['c']}]
+    cfg = tiny_config(cams, {'spatial_levels': 2, 'crop_bottom': 0.0})  # the mask's rows stay in
+    prior = {n: np.eye(4) for n in 'abcd'}
+    for i, n in enumerate('bcd'):
+        prior[n][:3, 3] = [0.3 * (i + 1), 0.05, -0.1 * i]
+    model = SescModel(cfg, LearnableRig(list('abcd'), 'a', prior=prior))
+    batch = collate([dummy_sample(4, seed=1), dummy_sample(4, seed=2)], torch.device('cpu'))
+    gen = torch.Generator().manual_seed(3)
+    depth = [4.0 + 8.0 * torch.rand(8, 1, 64, 64, generator=gen), 4.0 + 8.0 * torch.rand(8, 1, 32, 32, generator=gen)]
+    poses = torch.eye(4).repeat(2, 4, 2, 1, 1)
+    poses[..., 2, 3] = torch.tensor([-0.4, 0.4])
+    poses[..., 0, 3] = 0.05 * torch.randn(2, 4, 2, generator=gen)
+    out = Forward(depth, poses)
+    torch.manual_seed(0)
+    terms = model.losses(batch, out, frozenset({'temporal', 'spatial'}))
+    torch.manual_seed(0)
+    temporal, spatial = _per_camera_reference(model, batch, out, cfg.train)
+    assert terms['temporal'].item() == pytest.approx(temporal.item(), rel=1e-6)
+    assert terms['spatial'].item() == pytest.approx(spatial.item(), rel=1e-6)
+    assert spatial.item() > 0

@@ -151,3 +151,36 @@ def test_no_convergence_claim_without_motion(tiny_config):
         tr.step()
     q = tr.snapshot().quality
     assert not q.converged and 'straight' in q.reason
+
+
+def test_stage_1_is_a_short_fine_tune_from_shipped_networks_and_explicit_lengths_win():
+    from sesc_ros.config import TrainConfig
+    from sesc_ros.method.curriculum import FINETUNE_STEPS, STAGES, build_curriculum
+
+    scratch = {s.name: s.settings for s in build_curriculum(TrainConfig())}
+    tuned = {s.name: s.settings for s in build_curriculum(TrainConfig(init_checkpoint='nets.pt'))}
+    assert scratch['monodepth'].steps == STAGES[0].settings.steps == 3000
+    assert tuned['monodepth'].steps == FINETUNE_STEPS < 3000
+    from sesc_ros.config import config_from_dict
+
+    forced = config_from_dict({'train': {'init_checkpoint': 'nets.pt',
+                                         'stages': {'monodepth': {'steps': 40}, 'extrinsics': {'steps': 70}}}}).train
+    got = {s.name: s.settings for s in build_curriculum(forced)}
+    assert got['monodepth'].steps == 40
+    # an explicit length runs to the end: no early stop in that stage, the others keep theirs
+    assert got['extrinsics'].steps == 70 and got['extrinsics'].tol_deg == got['extrinsics'].tol_m == 0
+    assert got['end_to_end'].tol_deg > 0 and got['end_to_end'].tol_m > 0
+
+
+def test_a_stage_whose_extrinsics_stop_moving_ends_early_and_says_why(tiny_config):
+    still = {'steps': 40, 'min_steps': 10, 'tol_deg': 0.5, 'tol_m': 0.5, 'lr_extrinsics': 1e-9}
+    tr = _trainer(tiny_config, window=5, stages={**SHORT, 'monodepth': {'steps': 12, 'min_steps': 2, 'tol_deg': 1.0},
+                                                 'extrinsics': still})
+    while not tr.finished:
+        tr.step()
+    ends = {e['stage']: e for e in tr.stage_ends}
+    assert ends['monodepth']['steps'] == 12 and not ends['monodepth']['early']  # trains no extrinsics: never "still"
+    assert ends['extrinsics']['early'] and ends['extrinsics']['steps'] == 10 < ends['extrinsics']['cap'] == 40
+    assert 'converged early' in ends['extrinsics']['reason']
+    assert not ends['end_to_end']['early'] and 'cap of 2 steps' in ends['end_to_end']['reason']
+    assert tr.global_step == 12 + 3 + 10 + 2

@@ -14,6 +14,31 @@ from ..config import Config
 from ..outputs.evaluation import depth_metrics, extrinsic_errors, mean_errors
 from ..outputs.groundtruth import read_ground_truth
 
+CURVE_EVERY = 25  # steps between two points of the error-against-time curve
+
+
+def plot_time_to_accuracy(path: Path, results: dict, title: str) -> None:
+    """Mean translation / rotation error against wall time, one line per variant, stage ends marked."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for label, r in results.items():
+        c = np.array([(p[1], p[3], p[4]) for p in r['curve']], dtype=float)
+        for ax, col in zip(axes, (1, 2), strict=True):
+            line, = ax.semilogy(c[:, 0] / 60.0, c[:, col], label=label)
+            ends = [p for p, q in zip(r['curve'], r['curve'][1:], strict=False) if p[2] != q[2]]
+            ax.plot([p[1] / 60.0 for p in ends], [p[2 + col] for p in ends], 'o', color=line.get_color(), ms=4)
+    axes[0].set_ylabel('mean translation error [m]')
+    axes[1].set_ylabel('mean rotation error [deg]')
+    axes[1].set_xlabel('wall time of training [min] (dots: stage ends)')
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
 
 def _run_variant(ing, cfg: Config, prior, skip: list[str], gt) -> dict:
     from ..method.trainer import Trainer
@@ -26,24 +51,31 @@ def _run_variant(ing, cfg: Config, prior, skip: list[str], gt) -> dict:
     rows = [('start', *mean_errors(extrinsic_errors(E0, gt.extrinsics(), run_cfg.reference_name)), 0.0)]
     t0 = time.perf_counter()
     current = 0
+    curve = [(0, 0.0, trainer.stage.name, *rows[0][1:3])]  # (step, seconds, stage, m, deg): time-to-accuracy
     while not trainer.finished:
+        stage = trainer.stage.name
         trainer.step()
+        if trainer.global_step % CURVE_EVERY == 0 or trainer.stage_index != current:
+            E = trainer.snapshot().extrinsics
+            errs = mean_errors(extrinsic_errors(E, gt.extrinsics(), run_cfg.reference_name))
+            curve.append((trainer.global_step, round(time.perf_counter() - t0, 2), stage, *errs))
         if trainer.stage_index != current:
-            errs = extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), run_cfg.reference_name)
-            rows.append((trainer.stages[current].name, *mean_errors(errs), time.perf_counter() - t0))
+            rows.append((trainer.stages[current].name, *curve[-1][3:], time.perf_counter() - t0))
             current = trainer.stage_index
     E = trainer.snapshot().extrinsics
     final = extrinsic_errors(E, gt.extrinsics(), run_cfg.reference_name)
     # where each camera ended, as its position in the reference frame against the truth's (metres)
     offsets = {n: (np.linalg.inv(E[n])[:3, 3] - np.linalg.inv(G)[:3, 3]).tolist()
                for n, G in gt.extrinsics().items() if n != run_cfg.reference_name}
-    return {'stages': rows, 'final': [(e.name, e.translation_m, e.rotation_deg) for e in final],
+    return {'stages': rows, 'curve': curve, 'stage_ends': trainer.stage_ends,
+            'final': [(e.name, e.translation_m, e.rotation_deg) for e in final],
             'position_error_in_ref': offsets,
             'seconds': time.perf_counter() - t0, 'steps': trainer.global_step, 'samples_seen': trainer.samples_seen,
             'trainer': trainer}
 
 
-def bench_accuracy(bag: str, cfg: Config, use_prior: bool, ablations: bool = True, depth: bool = False) -> dict:
+def bench_accuracy(bag: str, cfg: Config, use_prior: bool, ablations: bool = True, depth: bool = False,
+                   plot: str | Path | None = None) -> dict:
     """The curriculum on a simulated bag, errors after each stage, and the paper's ablations."""
     from ..calibrate import ground_truth_for
 
@@ -59,6 +91,8 @@ def bench_accuracy(bag: str, cfg: Config, use_prior: bool, ablations: bool = Tru
         r = _run_variant(ing, ing.cfg, prior, skip, gt)
         for name, t, rot, sec in r['stages']:
             print(f'{label:32s} after {name:12s} {t:8.4f} m {rot:8.4f} deg  ({sec:6.1f} s)', flush=True)
+        for end in r['stage_ends']:
+            print(f'{label:32s} {end["stage"]:12s} {end["steps"]} of {end["cap"]} steps: {end["reason"]}')
         if depth and label == 'full':
             r['depth'] = depth_eval(r['trainer'], ing, Path(bag))
         r.pop('trainer')
@@ -69,6 +103,10 @@ def bench_accuracy(bag: str, cfg: Config, use_prior: bool, ablations: bool = Tru
         r = _run_variant(ing, dag_cfg, prior, [], gt)
         r['depth'] = depth_eval(r.pop('trainer'), ing, Path(bag))
         results['SESC-dagger'] = r
+    if plot:
+        plot_time_to_accuracy(Path(plot), {k: v for k, v in results.items() if k != 'SESC-dagger'},
+                              f'{Path(bag).name}: error against training time ({torch.get_num_threads()} threads)')
+        print(f'time-to-accuracy plot: {plot}', flush=True)
     return results
 
 

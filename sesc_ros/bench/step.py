@@ -1,4 +1,4 @@
-"""`sesc bench step`: trainer step time per curriculum stage on a bag's samples."""
+"""`sesc bench step`: trainer step time per curriculum stage on a bag's samples, and where it goes."""
 
 from __future__ import annotations
 
@@ -10,20 +10,49 @@ import torch
 from ..calibrate import ingest_bag
 from ..config import Config
 
+# record_function scopes of Trainer.step / SescModel (forward parts, losses, backward, optimiser)
+SCOPES = ('collate', 'forward.pose_net', 'forward.depth_net', 'loss.temporal', 'loss.spatial', 'loss.smooth',
+          'loss.pose_consistency', 'backward', 'optimizer')
 
-def bench_step(bag: str, cfg: Config, steps: int = 25) -> dict:
+
+def _profile(trainer, steps: int) -> dict:
+    """Per-scope CPU time and the top operators (self time) of ``steps`` steps under torch.profiler."""
+    from torch.profiler import ProfilerActivity, profile
+
+    t0 = time.perf_counter()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            trainer.step()
+    wall = (time.perf_counter() - t0) / steps
+    events = prof.key_averages()
+    scopes = {e.key: e.cpu_time_total / 1e3 / steps for e in events if e.key in SCOPES}  # ms per step
+    ops = sorted((e for e in events if e.key not in SCOPES and not e.key.startswith('ProfilerStep')),
+                 key=lambda e: e.self_cpu_time_total, reverse=True)[:15]
+    top = {e.key: round(e.self_cpu_time_total / 1e3 / steps, 2) for e in ops}
+    accounted = sum(scopes.values())
+    return {'wall_ms_per_step_profiled': round(wall * 1e3, 1),
+            'scopes_ms_per_step': {k: round(v, 2) for k, v in scopes.items()},
+            'unscoped_ms_per_step': round(wall * 1e3 - accounted, 1),  # Python between scopes, bookkeeping
+            'top_ops_self_ms_per_step': top,
+            'op_calls_per_step': round(sum(e.count for e in events if e.key not in SCOPES) / steps)}
+
+
+def bench_step(bag: str, cfg: Config, steps: int = 25, profile: bool = False) -> dict:
     """Trainer step time per stage on a bag's samples (stage 2 is one full-batch step over all)."""
     from ..method.curriculum import STAGE_NAMES
     from ..method.trainer import Trainer
 
     ing = ingest_bag(bag, cfg, progress=False)
     names = [c.name for c in ing.cfg.cameras]
-    out = {}
+    out: dict = {}
     for stage in STAGE_NAMES:
         run_cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage],
                                                  checkpoint_every=0, stage2_guard=False))
         trainer = Trainer(run_cfg, names, ing.samples, prior=ing.cams.prior_extrinsics())
-        trainer.stages[0] = replace(trainer.stages[0], settings=replace(trainer.stages[0].settings, steps=steps + 3))
+        extra = steps if profile else 0
+        trainer.stages[0] = replace(trainer.stages[0],
+                                    settings=replace(trainer.stages[0].settings, steps=steps + extra + 3, tol_deg=0,
+                                                     tol_m=0))
         for _ in range(3):  # warm-up (first-step allocations, stage 2's ego-motion cache)
             trainer.step()
         t0 = time.perf_counter()
@@ -32,5 +61,14 @@ def bench_step(bag: str, cfg: Config, steps: int = 25) -> dict:
         out[stage] = round((time.perf_counter() - t0) / steps, 4)
         print(f'{stage:<12} {out[stage]:.3f} s/step ({len(names)} cameras, '
               f'{ing.cfg.model.width}x{ing.cfg.model.height}, batch {ing.cfg.train.batch_size}, '
-              f'{torch.get_num_threads()} thread(s), {trainer.device})')
+              f'{torch.get_num_threads()} thread(s), {trainer.device})', flush=True)
+        if profile and stage != 'rotation':
+            prof = _profile(trainer, steps)
+            out.setdefault('profile', {})[stage] = prof
+            print(f'  profiled {prof["wall_ms_per_step_profiled"]} ms/step; scopes (ms/step, CPU time incl. children): '
+                  + ', '.join(f'{k} {v}' for k, v in prof['scopes_ms_per_step'].items())
+                  + f'; outside scopes {prof["unscoped_ms_per_step"]}; {prof["op_calls_per_step"]} op calls/step')
+            print('  top ops by self time (ms/step): '
+                  + ', '.join(f'{k} {v}' for k, v in prof['top_ops_self_ms_per_step'].items()), flush=True)
+    out['threads'] = torch.get_num_threads()
     return out

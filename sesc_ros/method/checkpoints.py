@@ -43,6 +43,7 @@ def trainer_state(tr: Trainer) -> dict:
         'motion_history': torch.tensor(list(mon.motion_history), dtype=torch.float64).reshape(-1, 2),
         'fit_start': st2.fit_start if st2.fit_start is not None else torch.zeros(0),
         'rotation_fit': st2.verdict,
+        'stage_ends': list(tr.stage_ends),
     }
 
 
@@ -71,6 +72,7 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
     mon.motion_history.clear()
     mon.motion_history.extend(tuple(r) for r in state['motion_history'].tolist())
     tr.stage2.verdict = dict(state.get('rotation_fit', {}))
+    tr.stage_ends = list(state.get('stage_ends', []))  # absent in checkpoints written before it existed
     fit_start = state.get('fit_start')
     tr.stage2.fit_start = fit_start.to(tr.device) if fit_start is not None and fit_start.numel() else None
 

@@ -45,7 +45,9 @@ class ConvergenceMonitor:
 
     def stage_converged(self, stage: Stage, stage_step: int) -> bool:
         s = stage.settings
-        if not (s.tol_deg or s.tol_m) or stage_step < max(s.min_steps, self.history.maxlen or 1):
+        if not stage.train_extrinsics or not (s.tol_deg or s.tol_m):
+            return False
+        if stage_step < max(s.min_steps, self.history.maxlen or 1):
             return False
         rot, trans = self.window_change()
         return (not s.tol_deg or max(rot.values()) < s.tol_deg) and (not s.tol_m or max(trans.values()) < s.tol_m)

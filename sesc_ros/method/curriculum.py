@@ -30,17 +30,28 @@ class Stage:
 # Stages 3 / 4 at 1200 / 900 steps: the errors still fall at 450 / 150 on both simulated rigs
 # (ddad6 0.084 m / 0.39 deg -> 0.061 m / 0.31 deg; stereo 0.019 m -> 0.009 m; docs/benchmarks.md).
 # ddad6 reaches 0.040 m / 0.26 deg at 2400 / 1800, twice the time again.
+# Early stop: a stage that trains the extrinsics ends before its cap once no camera moved more than
+# tol_deg / tol_m over the last train.window steps (after min_steps); docs/benchmarks.md has the curve.
+TOL_ROTATION_DEG = 0.001  # stage 2: full-batch and noise-free, so a small change means a stationary point
+TOL_DEG, TOL_M = 0.02, 0.002  # stages 3 / 4: batch-1 steps jitter; below this the window has stopped drifting
+MIN_STEPS_PHOTOMETRIC = 300
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
     Stage('rotation', False, False, True, frozenset({'pose_consistency'}), 'sgd',
-          StageConfig('rotation', steps=600, lr_extrinsics=0.1), full_batch_motion=True, schedule='cosine'),
+          StageConfig('rotation', steps=600, lr_extrinsics=0.1, min_steps=150, tol_deg=TOL_ROTATION_DEG),
+          full_batch_motion=True, schedule='cosine'),
     Stage('extrinsics', False, True, True, frozenset({'temporal', 'spatial', 'pose_consistency'}), 'adam',
-          StageConfig('extrinsics', steps=1200, lr_nets=2e-4, lr_extrinsics=1e-3)),
+          StageConfig('extrinsics', steps=1200, lr_nets=2e-4, lr_extrinsics=1e-3, min_steps=MIN_STEPS_PHOTOMETRIC,
+                      tol_deg=TOL_DEG, tol_m=TOL_M)),
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
-          'adam', StageConfig('end_to_end', steps=900, lr_nets=1e-5, lr_extrinsics=1e-4)),
+          'adam', StageConfig('end_to_end', steps=900, lr_nets=1e-5, lr_extrinsics=1e-4,
+                              min_steps=MIN_STEPS_PHOTOMETRIC, tol_deg=TOL_DEG, tol_m=TOL_M)),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
+# Stage 1 from networks this project trained (train.init_checkpoint) is a short fine-tune to the
+# rig's images and velocities, not a pretraining: 3000 steps only from scratch (docs/benchmarks.md).
+FINETUNE_STEPS = 150
 SCHEDULES = ('constant', 'cosine')
 
 
@@ -59,9 +70,13 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             stage = replace(stage, train_extrinsics=False, losses=stage.losses - {'spatial', 'pose_consistency'})
         over = train.stages.get(stage.name)
         settings = stage.settings
+        if stage.name == 'monodepth' and train.init_checkpoint:
+            settings = replace(settings, steps=FINETUNE_STEPS)
         schedule = stage.schedule
         if over is not None:
             changes = {k: v for k, v in over.__dict__.items() if k not in ('name', 'schedule') and v}
+            if over.steps and not (over.tol_deg or over.tol_m):  # an explicit length is run to the end
+                changes.update(tol_deg=0.0, tol_m=0.0)
             settings = replace(settings, **changes)
             if over.schedule and over.schedule not in SCHEDULES:
                 raise MethodError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
+from torch.profiler import record_function
 
 from ..config import Config, ConfigError, resolve_data_path
 from ..sample import Batch
@@ -151,14 +152,64 @@ class SescModel(nn.Module):
 
     def forward(self, batch: Batch, with_depth: bool = True, grad_pose: bool = True,
                 grad_depth: bool = True) -> Forward:
-        with torch.set_grad_enabled(grad_pose and torch.is_grad_enabled()):
+        with torch.set_grad_enabled(grad_pose and torch.is_grad_enabled()), record_function('forward.pose_net'):
             poses = self.predict_poses(batch)
         depth = None
         if with_depth:
             imgs = batch.images.flatten(0, 1)
-            with torch.set_grad_enabled(grad_depth and torch.is_grad_enabled()):
+            with torch.set_grad_enabled(grad_depth and torch.is_grad_enabled()), record_function('forward.depth_net'):
                 depth = self.depth_net(imgs[:, 1], self.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])
         return Forward(depth, poses)
+
+    def _temporal(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None) -> Tensor:
+        """Temporal term of every camera at every depth scale in one batch, rows (camera, sample)."""
+        B, N, _, _, H, W = imgs.shape
+
+        def rows(x: Tensor) -> Tensor:  # (B, N, ...) -> (N * B, ...), camera-major
+            return x.transpose(0, 1).flatten(0, 1)
+
+        depth = torch.cat([rows((d if s == 0 else F.interpolate(d, (H, W), mode='bilinear', align_corners=False))
+                                .reshape(B, N, 1, H, W)) for s, d in enumerate(out.depth)])  # rows (scale, camera, b)
+        mask = masks.flatten(0, 1) if masks is not None else None
+        return temporal_loss(rows(imgs[:, :, 1]), [rows(imgs[:, :, 0]), rows(imgs[:, :, 2])], depth, rows(K),
+                             [rows(out.poses[:, :, 0].float()), rows(out.poses[:, :, 1].float())], mask, N)
+
+    def _spatial(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor) -> Tensor:
+        """Spatial / spatio-temporal term: every camera against its neighbours at t-1, t, t+1, one batch."""
+        tc = self.cfg.train
+        B, N, _, _, H, W = imgs.shape
+        pairs = [(c, n, k) for c in range(N) for n in self.neighbors[c] for k in (0, -1, 1)]
+        if not pairs:
+            return imgs.new_zeros(())
+        dev = imgs.device
+        when = {0: 0, -1: 1, 1: 2}  # source frame -> its index in P below
+        c_idx, n_idx = (torch.tensor(v, device=dev) for v in list(zip(*pairs, strict=True))[:2])
+        k_idx = torch.tensor([when[k] for _, _, k in pairs], device=dev)
+        rank = {c: r for r, c in enumerate(c for c in range(N) if self.neighbors[c])}
+        n_slots = max(len(nb) for nb in self.neighbors) * 3
+        slots = torch.tensor([rank[c] * n_slots + 3 * self.neighbors[c].index(n) + when[k] for c, n, k in pairs],
+                             device=dev)
+        E_st = (E[..., n_idx, :, :] @ invert_transform(E[..., c_idx, :, :])).float()  # (P | B P, 4, 4)
+        eye = torch.eye(4, device=dev).expand(B, N, 4, 4)
+        P = torch.stack([eye, out.poses[:, :, 0].float(), out.poses[:, :, 1].float()], 2)  # frames t, t-1, t+1
+        T = P[:, n_idx, k_idx] @ E_st                                                       # (B, P, 4, 4)
+
+        def rows(x: Tensor) -> Tensor:  # (B, P, ...) -> (P * B, ...), pair-major
+            return x.transpose(0, 1).flatten(0, 1)
+
+        depth = out.depth[0].reshape(B, N, 1, H, W)
+        target = rows(imgs[:, c_idx, 1])
+        sources = rows(imgs[:, n_idx, torch.tensor([1 + k for _, _, k in pairs], device=dev)])
+        d_t, K_t, K_s = rows(depth[:, c_idx]), rows(K[:, c_idx]), rows(K[:, n_idx])
+        m_t = masks[c_idx].flatten(0, 1) if masks is not None else None
+        m_s = masks[n_idx].flatten(0, 1) if masks is not None else None
+        spatial = imgs.new_zeros(())
+        for level in range(tc.spatial_levels):  # coarse levels widen the basin of the extrinsics
+            f = 2**level
+            spatial = spatial + spatial_loss(
+                _down(target, f), _down(sources, f), _down(d_t, f), _scale_K(K_t, f), _scale_K(K_s, f), rows(T),
+                slots, n_slots, (tc.crop_top, tc.crop_bottom), _down_mask(m_t, f), _down_mask(m_s, f))
+        return spatial
 
     def losses(self, batch: Batch, out: Forward, terms: frozenset[str]) -> dict[str, Tensor]:
         tc = self.cfg.train
@@ -169,7 +220,8 @@ class SescModel(nn.Module):
         if self.rig.sequences > 1 and terms & {'spatial', 'pose_consistency'}:
             result['sequence_residual'] = (tc.sequence_residual_weight * self.rig.residual_penalty()).float()
         if 'pose_consistency' in terms:
-            loss, parts = pose_consistency_loss(E, out.poses, self.ref_index, tc.pose_rot_weight,
+            with record_function('loss.pose_consistency'):
+                loss, parts = pose_consistency_loss(E, out.poses, self.ref_index, tc.pose_rot_weight,
                                                 tc.pose_trans_weight)
             result['pose_consistency'] = loss.float()
             result.update({k: v.float() for k, v in parts.items()})
@@ -178,40 +230,20 @@ class SescModel(nn.Module):
         imgs = batch.images  # (B, N, 3, 3, H, W)
         H, W = imgs.shape[-2:]
         K = self.intrinsics(batch.K)
-        temporal = imgs.new_zeros(())
-        spatial = imgs.new_zeros(())
+        masks = self.masks[:, None].expand(N, B, 1, H, W) if self.use_masks else None  # (N, B, 1, H, W)
+        if 'temporal' in terms:
+            with record_function('loss.temporal'):
+                temporal = self._temporal(imgs, out, K, masks)
+        if 'spatial' in terms:
+            with record_function('loss.spatial'):
+                spatial = self._spatial(imgs, out, K, masks, E)
         smooth = imgs.new_zeros(())
-        eye = torch.eye(4, device=imgs.device).expand(B, 4, 4)
         for s, d in enumerate(out.depth):
-            depth = d if s == 0 else F.interpolate(d, (H, W), mode='bilinear', align_corners=False)
-            depth = depth.reshape(B, N, 1, H, W)
-            for c in range(N):
-                target = imgs[:, c, 1]
-                mask = self._mask(c, B)
-                if 'temporal' in terms:
-                    temporal = temporal + temporal_loss(
-                        target, [imgs[:, c, 0], imgs[:, c, 2]], depth[:, c], K[:, c],
-                        [out.poses[:, c, 0].float(), out.poses[:, c, 1].float()], mask)
-                if 'spatial' in terms and self.neighbors[c] and s == 0:
-                    sources, Ks, Ts, src_masks = [], [], [], []
-                    E_t_inv = invert_transform(E[..., c, :, :])
-                    for n in self.neighbors[c]:
-                        E_st = (E[..., n, :, :] @ E_t_inv).float()
-                        for k, P in ((0, eye), (-1, out.poses[:, n, 0].float()), (1, out.poses[:, n, 1].float())):
-                            sources.append(imgs[:, n, 1 + k])
-                            Ks.append(K[:, n])
-                            Ts.append(P @ E_st)
-                            src_masks.append(self._mask(n, B))
-                    for level in range(tc.spatial_levels):  # coarse levels widen the basin of the extrinsics
-                        f = 2**level
-                        spatial = spatial + spatial_loss(
-                            _down(target, f), [_down(x, f) for x in sources], _down(depth[:, c], f),
-                            _scale_K(K[:, c], f), [_scale_K(k, f) for k in Ks], Ts, (tc.crop_top, tc.crop_bottom),
-                            _down_mask(mask, f), [_down_mask(m, f) for m in src_masks])
             if 'smooth' in terms:
-                img_s = F.interpolate(imgs[:, :, 1].flatten(0, 1), d.shape[-2:], mode='area') if s else \
-                    imgs[:, :, 1].flatten(0, 1)
-                smooth = smooth + smoothness_loss(d, img_s) / (2**s)
+                with record_function('loss.smooth'):
+                    img_s = F.interpolate(imgs[:, :, 1].flatten(0, 1), d.shape[-2:], mode='area') if s else \
+                        imgs[:, :, 1].flatten(0, 1)
+                    smooth = smooth + smoothness_loss(d, img_s) / (2**s)
         n_scales = len(out.depth)
         if 'temporal' in terms:
             result['temporal'] = temporal / n_scales

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.profiler import record_function
 
-from ..config import Config, resolve_data_path
+from ..config import Config, resolve_data_path, torch_threads
 from ..sample import Sample, collate
 from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
@@ -38,11 +39,12 @@ __all__ = ['Quality', 'Snapshot', 'Trainer']
 class Trainer:
     def __init__(self, cfg: Config, names: list[str], source: Sequence[Sample],
                  prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None,
-                 sequences: int = 1) -> None:
+                 sequences: int = 1, reserve_cores: int = 0) -> None:
         """``sequences`` > 1 with train.sequence_residuals: samples carry a sequence index and each
-        sequence gets its own small residual on the shared rig."""
+        sequence gets its own small residual on the shared rig. ``reserve_cores``: cores that
+        train.threads = 0 (auto) leaves to others (the live node's callbacks)."""
         self.cfg = cfg
-        torch.set_num_threads(cfg.train.threads)
+        torch.set_num_threads(torch_threads(cfg.train, reserve_cores))
         # torch.optim imports torch._dynamo on the first optimiser (about 2 s, holding the import
         # lock and the GIL): pay it here, before a live node's callbacks depend on the GIL
         importlib.import_module('torch._dynamo')
@@ -61,6 +63,7 @@ class Trainer:
         self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
         self.stage2 = RotationStage()
         self.monitor = ConvergenceMonitor(cfg.train.window)
+        self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
         self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
         self._lock = threading.Lock()
@@ -116,6 +119,19 @@ class Trainer:
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
 
+    def _stage_end(self, stage: Stage, converged: bool) -> dict:
+        """Why and when a stage ended: its cap, or its convergence test before the cap."""
+        rot, trans = self.monitor.window_change()
+        s = stage.settings
+        if converged:
+            reason = (f'converged early: change over the last {self.cfg.train.window} steps '
+                      f'{max(rot.values()):.4f} deg / {max(trans.values()):.5f} m below tol '
+                      f'{s.tol_deg or "-"} deg / {s.tol_m or "-"} m')
+        else:
+            reason = f'cap of {s.steps} steps reached'
+        return {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
+                'end_step': self.global_step, 'reason': reason}
+
     def _advance(self) -> None:
         if self.stage.full_batch_motion:
             self.stage2.guard(self.model, self.cfg.train.stage2_guard)
@@ -140,7 +156,8 @@ class Trainer:
         rng = np.random.default_rng([tc.seed, self.global_step])
         picks = rng.integers(len(self.source), size=tc.batch_size)
         samples = [self.source[int(i)] for i in picks]
-        batch = collate(samples, self.device)
+        with record_function('collate'):
+            batch = collate(samples, self.device)
         out = self.model(batch, with_depth=stage.needs_depth, grad_pose=stage.train_pose,
                          grad_depth=stage.train_depth)
         return self.model.losses(batch, out, stage.losses), samples
@@ -163,10 +180,12 @@ class Trainer:
         assert self.optimizer is not None
         self.optimizer.zero_grad(set_to_none=True)
         if isinstance(loss, torch.Tensor) and loss.requires_grad:
-            loss.backward()
-            params = [p for g in self.optimizer.param_groups for p in g['params']]
-            torch.nn.utils.clip_grad_value_(params, tc.grad_clip)
-            self.optimizer.step()
+            with record_function('backward'):
+                loss.backward()
+            with record_function('optimizer'):
+                params = [p for g in self.optimizer.param_groups for p in g['params']]
+                torch.nn.utils.clip_grad_value_(params, tc.grad_clip)
+                self.optimizer.step()
             if self.scheduler is not None:
                 self.scheduler.step()
         losses = {k: float(v.detach()) for k, v in terms.items()}
@@ -184,7 +203,10 @@ class Trainer:
         with self._lock:
             self.log.append(row)
         dt = time.perf_counter() - t0
-        done = self.stage_step >= stage.settings.steps or self.monitor.stage_converged(stage, self.stage_step)
+        converged = self.monitor.stage_converged(stage, self.stage_step)
+        done = self.stage_step >= stage.settings.steps or converged
+        if done:
+            self.stage_ends.append(self._stage_end(stage, converged))
         with self._lock:
             self._snapshot = self._make_snapshot(losses, dt)
         if self.checkpoint_dir and tc.checkpoint_every and self.global_step % tc.checkpoint_every == 0:

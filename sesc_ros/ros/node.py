@@ -101,8 +101,9 @@ class CalibratorNode(Node):
 
     # ---- trainer lifecycle ------------------------------------------------------------------
     def _start_trainer(self) -> None:
+        # one core stays with the callbacks (decode + enqueue) when train.threads is auto
         self.trainer = Trainer(self.cfg, self.names, self.buffer, prior=self.prior,
-                               checkpoint_dir=self.cfg.node.save_dir)
+                               checkpoint_dir=self.cfg.node.save_dir, reserve_cores=1)
         refine = self.cfg.train.stages.get('end_to_end')
         steps = 0
         if self.cfg.node.after_convergence == 'refine':

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor
 from torch.nn import functional as F
@@ -16,18 +18,43 @@ def _box3(x: Tensor) -> Tensor:
     return (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]) / 9.0
 
 
-def ssim(x: Tensor, y: Tensor) -> Tensor:
+def _box3_padded(x: Tensor) -> Tensor:
+    return _box3(F.pad(x, (1, 1, 1, 1), mode='reflect'))
+
+
+@dataclass
+class TargetStats:
+    """A target image's share of SSIM (its 3x3 mean and mean square), computed once for all the
+    views compared with it; per pixel the same numbers as computing it with each view."""
+
+    image: Tensor
+    mean: Tensor
+    mean_sq: Tensor
+
+    def select(self, index: Tensor) -> TargetStats:
+        """The stats of batch rows ``index`` (a target repeated for several source views)."""
+        return TargetStats(self.image[index], self.mean[index], self.mean_sq[index])
+
+
+def target_stats(y: Tensor) -> TargetStats:
+    mean, mean_sq = _box3_padded(torch.cat([y, y * y], 1)).split(y.shape[1], 1)
+    return TargetStats(y, mean, mean_sq)
+
+
+def ssim(x: Tensor, y: Tensor | TargetStats) -> Tensor:
     """Per-pixel SSIM dissimilarity ``(1 - SSIM) / 2`` clamped to [0, 1]."""
+    t = y if isinstance(y, TargetStats) else target_stats(y)
     C = x.shape[1]
-    stacked = torch.cat([x, y, x * x, y * y, x * y], 1)
-    mu_x, mu_y, xx, yy, xy = _box3(F.pad(stacked, (1, 1, 1, 1), mode='reflect')).split(C, 1)
+    mu_x, xx, xy = _box3_padded(torch.cat([x, x * x, x * t.image], 1)).split(C, 1)
+    mu_y, yy = t.mean, t.mean_sq
     sigma_x, sigma_y, sigma_xy = xx - mu_x**2, yy - mu_y**2, xy - mu_x * mu_y
     n = (2 * mu_x * mu_y + C1) * (2 * sigma_xy + C2)
     d = (mu_x**2 + mu_y**2 + C1) * (sigma_x + sigma_y + C2)
     return ((1 - n / d) / 2).clamp(0, 1)
 
 
-def photometric_error(pred: Tensor, target: Tensor) -> Tensor:
-    """(B, C, H, W) images -> (B, 1, H, W) error."""
-    l1 = (pred - target).abs().mean(1, keepdim=True)
+def photometric_error(pred: Tensor, target: Tensor | TargetStats) -> Tensor:
+    """(B, C, H, W) images -> (B, 1, H, W) error; ``target`` may carry its precomputed stats."""
+    image = target.image if isinstance(target, TargetStats) else target
+    l1 = (pred - image).abs().mean(1, keepdim=True)
     return 0.85 * ssim(pred, target).mean(1, keepdim=True) + 0.15 * l1

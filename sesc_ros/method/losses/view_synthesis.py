@@ -1,4 +1,9 @@
-"""View-synthesis losses: temporal (per camera, auto-masked) and spatial / spatio-temporal (FSM)."""
+"""View-synthesis losses: temporal (per camera, auto-masked) and spatial / spatio-temporal (FSM).
+
+Both take every camera of a rig in one batch (``groups`` contiguous chunks of the batch, one per
+camera, each its own masked mean) so that a step runs a few large warps and SSIMs instead of one
+per camera and context; the per-pixel arithmetic is the same as one call per camera.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,7 @@ import torch
 from torch import Tensor
 
 from ..geometry import warp
-from .photometric import photometric_error
+from .photometric import photometric_error, target_stats
 
 INVALID = 1e3  # loss assigned to pixels that fall outside a source view before the minimum
 
@@ -21,49 +26,87 @@ def _warp_masked(src: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, T: Tensor
     return warped[:, :-1], valid * (warped[:, -1:] > 0.999).to(valid.dtype)
 
 
+def _group_mean_sum(best: Tensor, keep: Tensor, groups: int) -> Tensor:
+    """Sum over ``groups`` contiguous chunks of the batch of each chunk's mean of ``best`` over ``keep``."""
+    num = (best * keep).reshape(groups, -1).sum(1)
+    return (num / keep.reshape(groups, -1).sum(1).clamp_min(1.0)).sum()
+
+
 def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tensor,
-                  poses: list[Tensor], mask: Tensor | None = None) -> Tensor:
+                  poses: list[Tensor], mask: Tensor | None = None, groups: int = 1) -> Tensor:
     """Per-pixel minimum over contexts with monodepth2 auto-masking.
 
     target (B, 3, H, W); contexts[k] (B, 3, H, W) with ``poses[k] = T_{cam@k <- cam@0}`` (B, 4, 4).
     ``mask`` (B, 1, H, W): usable pixels of this camera (target and, warped, its other frames).
+    With ``groups`` > 1 the batch holds that many cameras (contiguous chunks): the result is the
+    sum of their masked means. ``depth`` may hold S depth maps per target row, stacked (S B, 1, H, W)
+    (one per decoder scale): each is its own group set, and the images' shares are computed once.
     """
-    reproj, identity = [], []
-    for ctx, T in zip(contexts, poses, strict=True):
-        warped, valid = _warp_masked(ctx, depth, K, K, T, mask)
-        err = photometric_error(warped, target)
-        reproj.append(torch.where(valid > 0, err, torch.full_like(err, INVALID)))
-        identity.append(photometric_error(ctx, target))
-    ident = torch.cat(identity, 1)
-    ident = ident + torch.randn_like(ident) * 1e-5
+    n, B = len(contexts), target.shape[0]
+    S = depth.shape[0] // B
+
+    def rep(x: Tensor) -> Tensor:  # rows (scale, row) from rows (row)
+        return x.repeat(S, *([1] * (x.dim() - 1)))
+
+    stats = target_stats(target)
+    tiled = stats.select(torch.arange(B, device=target.device).repeat(n * S))  # rows (context, scale, row)
+    warped, valid = _warp_masked(torch.cat([rep(c) for c in contexts]), depth.repeat(n, 1, 1, 1),
+                                 rep(K).repeat(n, 1, 1), rep(K).repeat(n, 1, 1), torch.cat([rep(p) for p in poses]),
+                                 None if mask is None else rep(mask).repeat(n, 1, 1, 1))
+    err = photometric_error(warped, tiled)
+    reproj = torch.where(valid > 0, err, torch.full_like(err, INVALID)).chunk(n)
+    # the identity reprojection does not depend on depth or pose: once per context, shared by the scales
+    identity = photometric_error(torch.cat(contexts), stats.select(torch.arange(B, device=target.device).repeat(n)))
+    ident = rep(torch.cat(identity.chunk(n), 1))
+    # the tie-breaking noise drawn per camera, in camera order (the same numbers as one call per camera)
+    ident = ident + torch.cat([torch.randn_like(x) for x in ident.chunk(groups * S)]) * 1e-5
     combined = torch.cat([ident, torch.cat(reproj, 1)], 1)
     best, _ = combined.min(1, keepdim=True)
     keep = (best < INVALID).float()
     if mask is not None:
-        keep = keep * mask
-    return (best * keep).sum() / keep.sum().clamp_min(1.0)
+        keep = keep * rep(mask)
+    return _group_mean_sum(best, keep, groups * S)
 
 
-def spatial_loss(target: Tensor, sources: list[Tensor], depth: Tensor, K_t: Tensor, K_s: list[Tensor],
-                 transforms: list[Tensor], crop: tuple[float, float] = (0.15, 0.25),
-                 mask: Tensor | None = None, source_masks: list[Tensor | None] | None = None) -> Tensor:
+def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
+                 slots: Tensor, n_slots: int, crop: tuple[float, float] = (0.15, 0.25),
+                 mask: Tensor | None = None, source_masks: Tensor | None = None) -> Tensor:
     """Minimum over neighbour views (any time) of the photometric error, invalid pixels excluded.
 
-    ``transforms[j] = T_{source_j <- target}`` (B, 4, 4); rows outside ``crop`` (top, bottom) are ignored;
-    ``mask`` / ``source_masks[j]`` (B, 1, H, W) mark the usable pixels of the target / the sources.
+    One row per (target camera, source view) pair, B rows each: ``target`` / ``depth`` / ``K_t`` /
+    ``mask`` are the target camera's, ``sources`` / ``K_s`` / ``source_masks`` the source view's,
+    ``transforms = T_{source <- target}``. ``slots`` (pairs,) gives each pair's place in a
+    (target cameras x ``n_slots``) table: pairs of one target camera take the minimum together.
+    Rows outside ``crop`` (top, bottom) are ignored. Returns the sum of the target cameras' masked means.
     """
-    if not sources:
+    pairs = slots.numel()
+    if pairs == 0:
         return target.new_zeros(())
-    errs = []
-    for j, (src, Ks, T) in enumerate(zip(sources, K_s, transforms, strict=True)):
-        warped, valid = _warp_masked(src, depth, K_t, Ks, T, source_masks[j] if source_masks else None)
-        err = photometric_error(warped, target)
-        errs.append(torch.where(valid > 0, err, torch.full_like(err, INVALID)))
-    best, _ = torch.cat(errs, 1).min(1, keepdim=True)
+    warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks)
+    B = warped.shape[0] // pairs
+    # the target's SSIM share once per target camera (its first pair's rows), then one copy per pair
+    first = _first_of_each(slots, n_slots)
+    stats = target_stats(target.reshape(pairs, B, *target.shape[1:])[first].flatten(0, 1))
+    rank = torch.searchsorted(first, torch.arange(pairs, device=slots.device), right=True) - 1
+    err = photometric_error(warped, stats.select((rank[:, None] * B + torch.arange(B, device=slots.device)).flatten()))
+    err = torch.where(valid > 0, err, torch.full_like(err, INVALID))
+    n_targets = int(slots.max()) // n_slots + 1
+    table = err.new_full((n_targets * n_slots, B, *err.shape[1:]), INVALID)
+    table[slots] = err.reshape(pairs, B, *err.shape[1:])
+    best, _ = table.reshape(n_targets, n_slots, B, *err.shape[1:]).min(1)  # (targets, B, 1, H, W)
+    best = best.flatten(0, 1)
     H = target.shape[-2]
     rows = torch.zeros_like(best)
     rows[..., int(crop[0] * H):H - int(crop[1] * H), :] = 1.0
     keep = (best < INVALID).float() * rows
     if mask is not None:
-        keep = keep * mask
-    return (best * keep).sum() / keep.sum().clamp_min(1.0)
+        keep = keep * mask.reshape(pairs, B, *mask.shape[1:])[first].flatten(0, 1)
+    return _group_mean_sum(best, keep, n_targets)
+
+
+def _first_of_each(slots: Tensor, n_slots: int) -> Tensor:
+    """Index of the first pair of every target camera (its row in the target-side tensors)."""
+    owner = slots // n_slots
+    first = torch.ones_like(owner, dtype=torch.bool)
+    first[1:] = owner[1:] != owner[:-1]
+    return first.nonzero()[:, 0]
