@@ -231,3 +231,11 @@ def test_batched_rig_losses_equal_the_per_camera_definition(tiny_config, tmp_pat
     assert terms['temporal'].item() == pytest.approx(temporal.item(), rel=1e-6)
     assert terms['spatial'].item() == pytest.approx(spatial.item(), rel=1e-6)
     assert spatial.item() > 0
+
+
+def test_the_hand_written_box_filter_backward_is_the_exact_adjoint():
+    from sesc_ros.method.losses.photometric import _box3, _box3_padded
+
+    x = torch.rand(2, 3, 7, 9, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(_box3_padded, (x,))
+    assert torch.equal(_box3_padded(x), _box3(F.pad(x, (1, 1, 1, 1), mode='reflect')))

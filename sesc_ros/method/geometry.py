@@ -116,17 +116,19 @@ def rotation_error_deg(R_pred: Tensor, R_gt: Tensor) -> Tensor:
 
 
 def pixel_grid(height: int, width: int, dtype: torch.dtype = torch.float32,
-               device: torch.device | str = 'cpu') -> Tensor:
-    """(3, H*W) homogeneous pixel centres (u, v, 1) with integer coordinates at pixel centres."""
-    v, u = torch.meshgrid(torch.arange(height, dtype=dtype, device=device),
+               device: torch.device | str = 'cpu', row0: int = 0) -> Tensor:
+    """(3, H*W) homogeneous pixel centres (u, v, 1) with integer coordinates at pixel centres;
+    ``row0``: the grid covers image rows row0 .. row0 + H - 1 (a band of a taller image)."""
+    v, u = torch.meshgrid(torch.arange(row0, row0 + height, dtype=dtype, device=device),
                           torch.arange(width, dtype=dtype, device=device), indexing='ij')
     return torch.stack([u.reshape(-1), v.reshape(-1), torch.ones(height * width, dtype=dtype, device=device)])
 
 
-def backproject(depth: Tensor, K_inv: Tensor) -> Tensor:
-    """(B, 1, H, W) z-depth and (B, 3, 3) inverse intrinsics -> (B, 3, H*W) camera points."""
+def backproject(depth: Tensor, K_inv: Tensor, row0: int = 0) -> Tensor:
+    """(B, 1, H, W) z-depth and (B, 3, 3) inverse intrinsics -> (B, 3, H*W) camera points
+    (``depth`` may be the band of rows from ``row0`` of the image that K describes)."""
     B, _, H, W = depth.shape
-    pix = pixel_grid(H, W, depth.dtype, depth.device)
+    pix = pixel_grid(H, W, depth.dtype, depth.device, row0)
     return (K_inv @ pix) * depth.reshape(B, 1, H * W)
 
 
@@ -139,15 +141,16 @@ def project(points: Tensor, K: Tensor, eps: float = 1e-6) -> tuple[Tensor, Tenso
 
 
 def warp(source: Tensor, depth_target: Tensor, K_target: Tensor, K_source: Tensor,
-         T_source_target: Tensor) -> tuple[Tensor, Tensor]:
+         T_source_target: Tensor, row0: int = 0) -> tuple[Tensor, Tensor]:
     """Synthesize the target view from ``source`` using target depth and ``T_{source <- target}``.
 
     Returns the warped image (B, C, H, W) and a validity mask (B, 1, H, W): the point lies in
-    front of the source camera and projects inside the source image.
+    front of the source camera and projects inside the source image. ``depth_target`` may be the
+    band of target rows from ``row0`` on (a loss that ignores the other rows need not warp them).
     """
     B, _, H, W = depth_target.shape
     Hs, Ws = source.shape[-2:]
-    pts = backproject(depth_target, torch.linalg.inv(K_target))
+    pts = backproject(depth_target, torch.linalg.inv(K_target), row0)
     pts = T_source_target[:, :3, :3] @ pts + T_source_target[:, :3, 3:4]
     uv, in_front = project(pts, K_source)
     gx = 2.0 * uv[:, 0] / (Ws - 1) - 1.0

@@ -197,12 +197,16 @@ class SescModel(nn.Module):
         def rows(x: Tensor) -> Tensor:  # (B, P, ...) -> (P * B, ...), pair-major
             return x.transpose(0, 1).flatten(0, 1)
 
-        depth = out.depth[0].reshape(B, N, 1, H, W)
-        target = rows(imgs[:, c_idx, 1])
-        sources = rows(imgs[:, n_idx, torch.tensor([1 + k for _, _, k in pairs], device=dev)])
-        d_t, K_t, K_s = rows(depth[:, c_idx]), rows(K[:, c_idx]), rows(K[:, n_idx])
-        m_t = masks[c_idx].flatten(0, 1) if masks is not None else None
-        m_s = masks[n_idx].flatten(0, 1) if masks is not None else None
+        # gathers along one leading dim (index_select copies whole images; fancy indexing was 4x slower)
+        frames = imgs.permute(1, 2, 0, 3, 4, 5).reshape(N * 3, B, *imgs.shape[3:])   # (camera, frame), b
+        k_frame = torch.tensor([1 + k for _, _, k in pairs], device=dev)
+        target = frames.index_select(0, c_idx * 3 + 1).flatten(0, 1)
+        sources = frames.index_select(0, n_idx * 3 + k_frame).flatten(0, 1)
+        depth = out.depth[0].reshape(B, N, 1, H, W).transpose(0, 1)
+        d_t = depth.index_select(0, c_idx).flatten(0, 1)
+        K_t, K_s = rows(K[:, c_idx]), rows(K[:, n_idx])
+        m_t = masks.index_select(0, c_idx).flatten(0, 1) if masks is not None else None
+        m_s = masks.index_select(0, n_idx).flatten(0, 1) if masks is not None else None
         spatial = imgs.new_zeros(())
         for level in range(tc.spatial_levels):  # coarse levels widen the basin of the extrinsics
             f = 2**level

@@ -18,8 +18,37 @@ def _box3(x: Tensor) -> Tensor:
     return (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]) / 9.0
 
 
+class _ReflectBox3(torch.autograd.Function):
+    """3x3 mean with reflection padding, (.., H, W) -> (.., H, W), with a hand-written backward.
+
+    Autograd's backward of the padded slices zero-fills and copies a full tensor per slice (a
+    third of a step's loss time, torch.profiler); the adjoint of a box filter is a box filter of the
+    zero-padded gradient, and the adjoint of reflection padding folds the border back in.
+    """
+
+    @staticmethod
+    def forward(ctx, x: Tensor) -> Tensor:  # type: ignore[override]
+        return _box3(F.pad(x, (1, 1, 1, 1), mode='reflect'))
+
+    @staticmethod
+    def backward(ctx, g: Tensor) -> Tensor:  # type: ignore[override]
+        gp = _box3(F.pad(g, (2, 2, 2, 2)))  # gradient w.r.t. the padded input, (.., H + 2, W + 2)
+        gx = gp[..., 1:-1, 1:-1].clone()
+        # padded row 0 is input row 1, padded row H + 1 is input row H - 2 (likewise columns, corners)
+        gx[..., 1, :] += gp[..., 0, 1:-1]
+        gx[..., -2, :] += gp[..., -1, 1:-1]
+        gx[..., :, 1] += gp[..., 1:-1, 0]
+        gx[..., :, -2] += gp[..., 1:-1, -1]
+        gx[..., 1, 1] += gp[..., 0, 0]
+        gx[..., 1, -2] += gp[..., 0, -1]
+        gx[..., -2, 1] += gp[..., -1, 0]
+        gx[..., -2, -2] += gp[..., -1, -1]
+        return gx
+
+
 def _box3_padded(x: Tensor) -> Tensor:
-    return _box3(F.pad(x, (1, 1, 1, 1), mode='reflect'))
+    """3x3 mean with reflection padding at the border (same shape as ``x``)."""
+    return _ReflectBox3.apply(x)
 
 
 @dataclass

@@ -17,12 +17,12 @@ INVALID = 1e3  # loss assigned to pixels that fall outside a source view before 
 
 
 def _warp_masked(src: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, T: Tensor,
-                 src_mask: Tensor | None) -> tuple[Tensor, Tensor]:
+                 src_mask: Tensor | None, row0: int = 0) -> tuple[Tensor, Tensor]:
     """warp(); with ``src_mask`` (B, 1, H, W) pixels that land on masked source pixels are invalid
     too (the mask travels as a fourth channel through the same sampling)."""
     if src_mask is None:
-        return warp(src, depth, K_t, K_s, T)
-    warped, valid = warp(torch.cat([src, src_mask], 1), depth, K_t, K_s, T)
+        return warp(src, depth, K_t, K_s, T, row0)
+    warped, valid = warp(torch.cat([src, src_mask], 1), depth, K_t, K_s, T, row0)
     return warped[:, :-1], valid * (warped[:, -1:] > 0.999).to(valid.dtype)
 
 
@@ -54,7 +54,7 @@ def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tens
                                  rep(K).repeat(n, 1, 1), rep(K).repeat(n, 1, 1), torch.cat([rep(p) for p in poses]),
                                  None if mask is None else rep(mask).repeat(n, 1, 1, 1))
     err = photometric_error(warped, tiled)
-    reproj = torch.where(valid > 0, err, torch.full_like(err, INVALID)).chunk(n)
+    reproj = torch.where(valid > 0, err, INVALID).chunk(n)
     # the identity reprojection does not depend on depth or pose: once per context, shared by the scales
     identity = photometric_error(torch.cat(contexts), stats.select(torch.arange(B, device=target.device).repeat(n)))
     ident = rep(torch.cat(identity.chunk(n), 1))
@@ -82,22 +82,28 @@ def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_
     pairs = slots.numel()
     if pairs == 0:
         return target.new_zeros(())
-    warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks)
+    # Only the rows inside the crop count: warp and compare those, plus one row either side so that
+    # SSIM's 3x3 window sees the same neighbours as on the whole image (the margin rows are dropped).
+    H = target.shape[-2]
+    r0, r1 = int(crop[0] * H), H - int(crop[1] * H)
+    b0, b1 = max(r0 - 1, 0), min(r1 + 1, H)
+    target, depth = target[..., b0:b1, :], depth[..., b0:b1, :]
+    mask = mask[..., b0:b1, :] if mask is not None else None
+    warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks, b0)
     B = warped.shape[0] // pairs
     # the target's SSIM share once per target camera (its first pair's rows), then one copy per pair
     first = _first_of_each(slots, n_slots)
     stats = target_stats(target.reshape(pairs, B, *target.shape[1:])[first].flatten(0, 1))
     rank = torch.searchsorted(first, torch.arange(pairs, device=slots.device), right=True) - 1
     err = photometric_error(warped, stats.select((rank[:, None] * B + torch.arange(B, device=slots.device)).flatten()))
-    err = torch.where(valid > 0, err, torch.full_like(err, INVALID))
+    err = torch.where(valid > 0, err, INVALID)
     n_targets = int(slots.max()) // n_slots + 1
     table = err.new_full((n_targets * n_slots, B, *err.shape[1:]), INVALID)
     table[slots] = err.reshape(pairs, B, *err.shape[1:])
     best, _ = table.reshape(n_targets, n_slots, B, *err.shape[1:]).min(1)  # (targets, B, 1, H, W)
     best = best.flatten(0, 1)
-    H = target.shape[-2]
     rows = torch.zeros_like(best)
-    rows[..., int(crop[0] * H):H - int(crop[1] * H), :] = 1.0
+    rows[..., r0 - b0:r1 - b0, :] = 1.0
     keep = (best < INVALID).float() * rows
     if mask is not None:
         keep = keep * mask.reshape(pairs, B, *mask.shape[1:])[first].flatten(0, 1)
