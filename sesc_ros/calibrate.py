@@ -17,9 +17,12 @@ from .ingest.pipeline import DROP_REASONS, IngestStats
 from .method.trainer import Snapshot, Trainer
 from .outputs.evaluation import extrinsic_errors, format_table, mean_errors
 from .outputs.groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
+from .outputs.plots import plot_time_to_accuracy
 from .outputs.results import describe_prior, load_prior, write_results
 from .progress import progress_bar
 from .sample import Sample
+
+CURVE_EVERY = 25  # steps between two points of the error-against-time curve (with ground truth)
 
 
 @dataclass
@@ -160,10 +163,15 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
     t0 = time.perf_counter()
     interrupted = False
     current = trainer.snapshot().stage_index
+    curve: list[tuple] = []  # (step, seconds, stage, mean m, mean deg) against ground truth: time to accuracy
     try:
         while not trainer.finished:
+            stage = trainer.stage.name
             trainer.step()
             snap = trainer.snapshot()
+            if gt is not None and (snap.global_step % CURVE_EVERY == 0 or snap.stage_index != current):
+                curve.append((snap.global_step, round(time.perf_counter() - t0, 2), stage,
+                              *mean_errors(extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name))))
             if snap.stage_index != current:  # a stage ended (its budget or its convergence test)
                 bar.total = trainer.global_step + sum(s.settings.steps for s in trainer.stages[snap.stage_index:])
                 end = trainer.stage_ends[-1]
@@ -191,9 +199,14 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
                  'ingest_seconds': round(sum(i.seconds for i in ings), 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step,
                  'stages': trainer.stage_ends, 'threads': torch.get_num_threads()}
+    if curve:
+        data_used['time_to_accuracy'] = curve
     report = write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt,
                            trainer.log_rows(), [s.name for s in trainer.stages], ing.cams.camera_info,
                            sequence_names=[str(b) for b in bags])
+    if curve:
+        plot_time_to_accuracy(out_dir / 'time_to_accuracy.png', {'sesc calibrate': {'curve': curve}},
+                              f'{bags[0].name}: error against training time ({torch.get_num_threads()} threads)')
     if interrupted:
         print(f'\ninterrupted at step {snap.global_step}; partial results in {out_dir}. '
               f'Continue with: sesc calibrate {" ".join(map(str, bags))} --out {out_dir} --resume', file=sys.stderr)
@@ -214,7 +227,7 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
               f'{e["learned_principal_point_error_px"]:.2f} px off')
     print(f'converged: {snap.quality.converged} ({snap.quality.reason})')
     print(f'results: {out_dir}/calibration.yaml, calibration.urdf.xml, static_transforms.sh, report.json, '
-          'convergence.png')
+          'convergence.png' + (', time_to_accuracy.png' if curve else ''))
     return 0
 
 

@@ -9,35 +9,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..calibrate import choose_prior, ingest_bag
+from ..calibrate import CURVE_EVERY, choose_prior, ingest_bag
 from ..config import Config
 from ..outputs.evaluation import depth_metrics, extrinsic_errors, mean_errors
 from ..outputs.groundtruth import read_ground_truth
-
-CURVE_EVERY = 25  # steps between two points of the error-against-time curve
-
-
-def plot_time_to_accuracy(path: Path, results: dict, title: str) -> None:
-    """Mean translation / rotation error against wall time, one line per variant, stage ends marked."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    for label, r in results.items():
-        c = np.array([(p[1], p[3], p[4]) for p in r['curve']], dtype=float)
-        for ax, col in zip(axes, (1, 2), strict=True):
-            line, = ax.semilogy(c[:, 0] / 60.0, c[:, col], label=label)
-            ends = [p for p, q in zip(r['curve'], r['curve'][1:], strict=False) if p[2] != q[2]]
-            ax.plot([p[1] / 60.0 for p in ends], [p[2 + col] for p in ends], 'o', color=line.get_color(), ms=4)
-    axes[0].set_ylabel('mean translation error [m]')
-    axes[1].set_ylabel('mean rotation error [deg]')
-    axes[1].set_xlabel('wall time of training [min] (dots: stage ends)')
-    axes[0].legend(fontsize=8)
-    axes[0].set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+from ..outputs.plots import plot_time_to_accuracy
 
 
 def _run_variant(ing, cfg: Config, prior, skip: list[str], gt) -> dict:
