@@ -4,6 +4,7 @@ all fill :class:`Config`; the defaults here are the only defaults (the CPU prese
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import types
 import typing
@@ -173,6 +174,28 @@ class Config:
             raise ConfigError('node.publish_rate_hz: must be positive')
         if not 0 < self.node.gil_switch_ms <= 100:
             raise ConfigError(f'node.gil_switch_ms: in (0, 100], got {self.node.gil_switch_ms}')
+        for where, value in _numbers(self):
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ConfigError(f'{where}: must be a finite number, got {value}')
+            if value < 0 and not where.startswith('cameras['):  # positions may be negative
+                raise ConfigError(f'{where}: must not be negative, got {value}')
+
+
+def _numbers(obj: Any, prefix: str = '') -> list[tuple[str, float]]:
+    """(dotted name, value) of every int / float field of a config tree (lists and dicts included)."""
+    out: list[tuple[str, float]] = []
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            out += _numbers(getattr(obj, f.name), f'{prefix}.{f.name}' if prefix else f.name)
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            out += _numbers(v, f'{prefix}.{k}')
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            out += _numbers(v, f'{prefix}[{i}]')
+    elif isinstance(obj, int | float) and not isinstance(obj, bool):
+        out.append((prefix, obj))
+    return out
 
 
 def available_cores() -> int:
@@ -283,7 +306,14 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         p = Path(path)
         if not p.exists():
             raise ConfigError(f'config: file {p} does not exist')
-        data = yaml.safe_load(p.read_text()) or {}
+        try:
+            data = yaml.safe_load(p.read_text()) or {}
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, 'problem_mark', None)
+            where = f'{p}:{mark.line + 1}:{mark.column + 1}' if mark else str(p)
+            raise ConfigError(f'{where}: not valid YAML: {getattr(exc, "problem", None) or exc}') from None
+        if not isinstance(data, dict):
+            raise ConfigError(f'{p}: expected a mapping of settings, got {type(data).__name__}')
         if 'calibrator' in data and 'ros__parameters' in data['calibrator']:
             data = unflatten(data['calibrator']['ros__parameters'])
     return config_from_dict(apply_overrides(data, overrides or []))

@@ -184,3 +184,33 @@ def test_a_stage_whose_extrinsics_stop_moving_ends_early_and_says_why(tiny_confi
     assert 'converged early' in ends['extrinsics']['reason']
     assert not ends['end_to_end']['early'] and 'cap of 2 steps' in ends['end_to_end']['reason']
     assert tr.global_step == 12 + 3 + 10 + 2
+
+
+def test_frozen_depth_is_cached_per_sample_equal_to_the_net_and_bounded(tiny_config):
+    from sesc_ros.method.depth_cache import FrozenDepthCache
+    from sesc_ros.sample import collate
+
+    tr = _trainer(tiny_config, skip_stages=['monodepth', 'rotation'])
+    model = tr.model
+    model.depth_net.eval()
+    cache = FrozenDepthCache()
+    s0, s1 = tr.source[0], tr.source[1]
+    batch = collate([s0, s1], tr.device)
+    with torch.no_grad():
+        direct = model.depth_net(batch.images.flatten(0, 1)[:, 1], batch.K.flatten(0, 1)[:, 0, 0])
+    got = cache.depth(model, [s0, s1], batch)
+    assert all(torch.allclose(a, b, rtol=1e-6, atol=1e-6) for a, b in zip(got, direct, strict=True))
+    again = cache.depth(model, [s1, s0], collate([s1, s0], tr.device))  # revisits: no net run
+    assert cache.hits == 2 and cache.misses == 2
+    assert torch.equal(again[0][:3], got[0][3:]) and torch.equal(again[0][3:], got[0][:3])
+    one = sum(t.numel() * t.element_size() for t in got) / 2
+    small = FrozenDepthCache(max_mb=1.5 * one / 1e6)  # room for one sample
+    small.depth(model, [s0], collate([s0], tr.device))
+    small.depth(model, [s1], collate([s1], tr.device))
+    assert len(small) == 1
+    # the trainer uses it in stage 3 only (depth frozen) and empties it when the stage ends
+    while tr.stage.name == 'extrinsics':
+        tr.step()
+        if tr.stage.name == 'extrinsics':
+            assert len(tr.depth_cache) >= 1
+    assert len(tr.depth_cache) == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import pickle
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -28,6 +29,34 @@ def atomic_save(state: dict, path: str | Path) -> Path:
     return path
 
 
+def _load(path: str | Path, device, what: str) -> dict:
+    """torch.load with weights_only; a file that is not ours becomes one MethodError line."""
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except FileNotFoundError:
+        raise MethodError(f'{path}: {what} not found') from None
+    except pickle.UnpicklingError as exc:
+        if 'unsupported global' in str(exc).lower():
+            # weights_only refused an object other than tensors and plain containers: never load it anyway
+            raise MethodError(f'{path}: not a {what} written by sesc_ros (it holds Python objects; refused '
+                              'without running any of it)') from None
+        raise MethodError(f'{path}: not a readable {what} (not a torch file, or truncated)') from None
+    except (RuntimeError, EOFError, OSError, ValueError) as exc:
+        raise MethodError(f'{path}: not a readable {what} ({type(exc).__name__}: {str(exc).splitlines()[0]})') from None
+    if not isinstance(state, dict):
+        raise MethodError(f'{path}: not a {what} written by sesc_ros')
+    return state
+
+
+def _load_weights(module: torch.nn.Module, weights: dict, path: str | Path, what: str) -> None:
+    try:
+        module.load_state_dict(weights)
+    except RuntimeError as exc:  # missing / unexpected keys or shapes: another rig, resolution or network size
+        first = next((line.strip() for line in str(exc).splitlines()[1:] if line.strip()), str(exc))
+        raise MethodError(f'{path}: {what} does not fit this configuration (other cameras, network size or '
+                          f'version): {first}') from None
+
+
 def trainer_state(tr: Trainer) -> dict:
     """Everything a resume needs, as tensors and plain containers (loadable with weights_only)."""
     mon, st2 = tr.monitor, tr.stage2
@@ -49,12 +78,13 @@ def trainer_state(tr: Trainer) -> dict:
 
 def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
     """Load a :func:`trainer_state` file into ``tr`` (same cameras and curriculum)."""
-    state = torch.load(path, map_location=tr.device, weights_only=True)
+    state = _load(path, tr.device, 'checkpoint')
     if state.get('format') != TRAINER_FORMAT:
-        raise MethodError(f'{path}: not a sesc checkpoint')
+        raise MethodError(f'{path}: not a sesc checkpoint (format {state.get("format")!r}, '
+                          f'expected {TRAINER_FORMAT!r})')
     if state['stages'] != [s.name for s in tr.stages]:
         raise MethodError(f'{path}: checkpoint stages {state["stages"]} differ from the configured curriculum')
-    tr.model.load_state_dict(state['model'])
+    _load_weights(tr.model, state['model'], path, 'checkpoint')
     tr.stage_index, tr.stage_step, tr.global_step, tr.samples_seen = (int(v) for v in state['progress'])
     tr.optimizer = None
     if not tr.finished and state['optimizer']:
@@ -86,11 +116,12 @@ def save_networks(model: SescModel, names: list[str], path: str | Path) -> None:
 
 
 def load_networks(model: SescModel, names: list[str], path: str | Path, device) -> None:
-    state = torch.load(path, map_location=device, weights_only=True)
+    state = _load(path, device, 'networks checkpoint')
     if state.get('format') != NETWORKS_FORMAT:
-        raise MethodError(f'{path}: not a sesc networks checkpoint')
-    model.depth_net.load_state_dict(state['depth_net'])
-    model.pose_net.load_state_dict(state['pose_net'])
+        raise MethodError(f'{path}: not a sesc networks checkpoint (format {state.get("format")!r}, '
+                          f'expected {NETWORKS_FORMAT!r})')
+    _load_weights(model.depth_net, state['depth_net'], path, 'networks checkpoint')
+    _load_weights(model.pose_net, state['pose_net'], path, 'networks checkpoint')
     # per-camera pose biases carry over by camera name (a new camera starts from zero)
     with torch.no_grad():
         for i, name in enumerate(state.get('cameras', [])):

@@ -33,7 +33,11 @@ class Stage:
 # Early stop: a stage that trains the extrinsics ends before its cap once no camera moved more than
 # tol_deg / tol_m over the last train.window steps (after min_steps); docs/benchmarks.md has the curve.
 TOL_ROTATION_DEG = 0.001  # stage 2: full-batch and noise-free, so a small change means a stationary point
-TOL_DEG, TOL_M = 0.02, 0.002  # stages 3 / 4: batch-1 steps jitter; below this the window has stopped drifting
+# Stages 3 / 4: an Adam step moves a parameter by about its rate, so the tolerance scales with
+# lr_extrinsics (1e-3 / 1e-4). Measured on the stereo bench drive: stage 4 at 10x stage 3's
+# tolerance stopped after 302 steps at 0.0129 m while the error was still falling 0.5 mm / 50 steps.
+TOL_DEG, TOL_M = 0.02, 0.002
+TOL_DEG_END_TO_END, TOL_M_END_TO_END = 0.002, 0.0002
 MIN_STEPS_PHOTOMETRIC = 300
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
@@ -46,7 +50,7 @@ STAGES: tuple[Stage, ...] = (
                       tol_deg=TOL_DEG, tol_m=TOL_M)),
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
           'adam', StageConfig('end_to_end', steps=900, lr_nets=1e-5, lr_extrinsics=1e-4,
-                              min_steps=MIN_STEPS_PHOTOMETRIC, tol_deg=TOL_DEG, tol_m=TOL_M)),
+                              min_steps=MIN_STEPS_PHOTOMETRIC, tol_deg=TOL_DEG_END_TO_END, tol_m=TOL_M_END_TO_END)),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 # Stage 1 from networks this project trained (train.init_checkpoint) is a short fine-tune to the

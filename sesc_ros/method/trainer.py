@@ -24,6 +24,7 @@ from ..sample import Sample, collate
 from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
 from .curriculum import Stage, build_curriculum
+from .depth_cache import FrozenDepthCache
 from .model import SescModel
 from .networks import select_device
 from .rig import LearnableRig
@@ -62,6 +63,7 @@ class Trainer:
         self.optimizer: torch.optim.Optimizer | None = None
         self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
         self.stage2 = RotationStage()
+        self.depth_cache = FrozenDepthCache()
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
@@ -138,6 +140,7 @@ class Trainer:
         # Stage 2 keeps the rig's translations: the least-squares translations it optimises against
         # amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the rotations.
         self.stage2.motion = None
+        self.depth_cache.clear()
         self.stage_index += 1
         self.stage_step = 0
         self.optimizer = None
@@ -158,8 +161,12 @@ class Trainer:
         samples = [self.source[int(i)] for i in picks]
         with record_function('collate'):
             batch = collate(samples, self.device)
-        out = self.model(batch, with_depth=stage.needs_depth, grad_pose=stage.train_pose,
+        cached = stage.needs_depth and not stage.train_depth and not tc.learn_intrinsics  # depth net frozen
+        out = self.model(batch, with_depth=stage.needs_depth and not cached, grad_pose=stage.train_pose,
                          grad_depth=stage.train_depth)
+        if cached:
+            with record_function('forward.depth_net'):
+                out.depth = self.depth_cache.depth(self.model, samples, batch)
         return self.model.losses(batch, out, stage.losses), samples
 
     def step(self) -> dict[str, float]:
@@ -281,6 +288,7 @@ class Trainer:
 
     def load_checkpoint(self, path: str | Path) -> None:
         checkpoints.restore_trainer_state(self, path)
+        self.depth_cache.clear()
         with self._lock:
             self._snapshot = self._make_snapshot({}, 0.0)
 
@@ -289,3 +297,4 @@ class Trainer:
 
     def load_networks(self, path: str | Path) -> None:
         checkpoints.load_networks(self.model, self.rig.names, path, self.device)
+        self.depth_cache.clear()
