@@ -117,10 +117,6 @@ class SescModel(nn.Module):
             R = self.rig.rotations()  # (N, 3, 3) R_{cam <- ref}
             self.pose_bias.copy_((-scale * R[:, :, 2]).to(self.pose_bias))
 
-    def _mask(self, camera: int, batch: int) -> Tensor | None:
-        """(B, 1, H, W) usable pixels of a camera, or None when no camera has a mask."""
-        return self.masks[camera].expand(batch, *self.masks.shape[1:]) if self.use_masks else None
-
     def intrinsics(self, K: Tensor) -> Tensor:
         """K (B, N, 3, 3) with the learned corrections applied (unchanged without SESC(I))."""
         if not self.cfg.train.learn_intrinsics:
@@ -200,12 +196,13 @@ class SescModel(nn.Module):
         # gathers along one leading dim (index_select copies whole images; fancy indexing was 4x slower)
         frames = imgs.permute(1, 2, 0, 3, 4, 5).reshape(N * 3, B, *imgs.shape[3:])   # (camera, frame), b
         k_frame = torch.tensor([1 + k for _, _, k in pairs], device=dev)
-        target = frames.index_select(0, c_idx * 3 + 1).flatten(0, 1)
+        targets = torch.tensor(list(rank), device=dev)  # cameras with neighbours, in rank order
+        target = frames.index_select(0, targets * 3 + 1).flatten(0, 1)
         sources = frames.index_select(0, n_idx * 3 + k_frame).flatten(0, 1)
         depth = out.depth[0].reshape(B, N, 1, H, W).transpose(0, 1)
         d_t = depth.index_select(0, c_idx).flatten(0, 1)
         K_t, K_s = rows(K[:, c_idx]), rows(K[:, n_idx])
-        m_t = masks.index_select(0, c_idx).flatten(0, 1) if masks is not None else None
+        m_t = masks.index_select(0, targets).flatten(0, 1) if masks is not None else None
         m_s = masks.index_select(0, n_idx).flatten(0, 1) if masks is not None else None
         spatial = imgs.new_zeros(())
         for level in range(tc.spatial_levels):  # coarse levels widen the basin of the extrinsics

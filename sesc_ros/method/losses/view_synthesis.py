@@ -50,9 +50,10 @@ def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tens
 
     stats = target_stats(target)
     tiled = stats.select(torch.arange(B, device=target.device).repeat(n * S))  # rows (context, scale, row)
-    warped, valid = _warp_masked(torch.cat([rep(c) for c in contexts]), depth.repeat(n, 1, 1, 1),
-                                 rep(K).repeat(n, 1, 1), rep(K).repeat(n, 1, 1), torch.cat([rep(p) for p in poses]),
-                                 None if mask is None else rep(mask).repeat(n, 1, 1, 1))
+    K_rows = rep(K).repeat(n, 1, 1)
+    mask_rows = None if mask is None else rep(mask).repeat(n, 1, 1, 1)
+    warped, valid = _warp_masked(torch.cat([rep(c) for c in contexts]), depth.repeat(n, 1, 1, 1), K_rows, K_rows,
+                                 torch.cat([rep(p) for p in poses]), mask_rows)
     err = photometric_error(warped, tiled)
     reproj = torch.where(valid > 0, err, INVALID).chunk(n)
     # the identity reprojection does not depend on depth or pose: once per context, shared by the scales
@@ -73,10 +74,11 @@ def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_
                  mask: Tensor | None = None, source_masks: Tensor | None = None) -> Tensor:
     """Minimum over neighbour views (any time) of the photometric error, invalid pixels excluded.
 
-    One row per (target camera, source view) pair, B rows each: ``target`` / ``depth`` / ``K_t`` /
-    ``mask`` are the target camera's, ``sources`` / ``K_s`` / ``source_masks`` the source view's,
-    ``transforms = T_{source <- target}``. ``slots`` (pairs,) gives each pair's place in a
-    (target cameras x ``n_slots``) table: pairs of one target camera take the minimum together.
+    ``target`` / ``mask``: one entry per target camera, B rows each. Everything else has one entry
+    per (target camera, source view) pair, B rows each: ``depth`` / ``K_t`` the target camera's,
+    ``sources`` / ``K_s`` / ``source_masks`` the source view's, ``transforms = T_{source <- target}``.
+    ``slots`` (pairs,) gives each pair's place in a (target cameras x ``n_slots``) table (its target
+    camera is ``slot // n_slots``): pairs of one target camera take the minimum together.
     Rows outside ``crop`` (top, bottom) are ignored. Returns the sum of the target cameras' masked means.
     """
     pairs = slots.numel()
@@ -91,13 +93,12 @@ def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_
     mask = mask[..., b0:b1, :] if mask is not None else None
     warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks, b0)
     B = warped.shape[0] // pairs
-    # the target's SSIM share once per target camera (its first pair's rows), then one copy per pair
-    first = _first_of_each(slots, n_slots)
-    stats = target_stats(target.reshape(pairs, B, *target.shape[1:])[first].flatten(0, 1))
-    rank = torch.searchsorted(first, torch.arange(pairs, device=slots.device), right=True) - 1
-    err = photometric_error(warped, stats.select((rank[:, None] * B + torch.arange(B, device=slots.device)).flatten()))
+    n_targets = target.shape[0] // B
+    # the target's SSIM share once per target camera, then one copy per pair
+    owner = slots // n_slots
+    rows_of_pair = (owner[:, None] * B + torch.arange(B, device=slots.device)).flatten()
+    err = photometric_error(warped, target_stats(target).select(rows_of_pair))
     err = torch.where(valid > 0, err, INVALID)
-    n_targets = int(slots.max()) // n_slots + 1
     table = err.new_full((n_targets * n_slots, B, *err.shape[1:]), INVALID)
     table[slots] = err.reshape(pairs, B, *err.shape[1:])
     best, _ = table.reshape(n_targets, n_slots, B, *err.shape[1:]).min(1)  # (targets, B, 1, H, W)
@@ -106,13 +107,5 @@ def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_
     rows[..., r0 - b0:r1 - b0, :] = 1.0
     keep = (best < INVALID).float() * rows
     if mask is not None:
-        keep = keep * mask.reshape(pairs, B, *mask.shape[1:])[first].flatten(0, 1)
+        keep = keep * mask
     return _group_mean_sum(best, keep, n_targets)
-
-
-def _first_of_each(slots: Tensor, n_slots: int) -> Tensor:
-    """Index of the first pair of every target camera (its row in the target-side tensors)."""
-    owner = slots // n_slots
-    first = torch.ones_like(owner, dtype=torch.bool)
-    first[1:] = owner[1:] != owner[:-1]
-    return first.nonzero()[:, 0]
