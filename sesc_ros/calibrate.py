@@ -25,6 +25,12 @@ from .sample import Sample
 CURVE_EVERY = 25  # steps between two points of the error-against-time curve (with ground truth)
 
 
+def curve_point(snap: Snapshot, seconds: float, stage: str, gt: GroundTruth, reference: str) -> tuple:
+    """One point of the time-to-accuracy curve: (step, seconds, stage, mean m, mean deg)."""
+    return (snap.global_step, round(seconds, 2), stage,
+            *mean_errors(extrinsic_errors(snap.extrinsics, gt.extrinsics(), reference)))
+
+
 @dataclass
 class IngestedBag:
     cfg: Config            # with cameras / reference resolved against the bag
@@ -170,8 +176,7 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
             trainer.step()
             snap = trainer.snapshot()
             if gt is not None and (snap.global_step % CURVE_EVERY == 0 or snap.stage_index != current):
-                curve.append((snap.global_step, round(time.perf_counter() - t0, 2), stage,
-                              *mean_errors(extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name))))
+                curve.append(curve_point(snap, time.perf_counter() - t0, stage, gt, ing.cfg.reference_name))
             if snap.stage_index != current:  # a stage ended (its budget or its convergence test)
                 bar.total = trainer.global_step + sum(s.settings.steps for s in trainer.stages[snap.stage_index:])
                 end = trainer.stage_ends[-1]

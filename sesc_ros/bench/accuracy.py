@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..calibrate import CURVE_EVERY, choose_prior, ingest_bag
+from ..calibrate import CURVE_EVERY, choose_prior, curve_point, ingest_bag
 from ..config import Config
 from ..outputs.evaluation import depth_metrics, extrinsic_errors, mean_errors
 from ..outputs.groundtruth import read_ground_truth
@@ -32,9 +32,7 @@ def _run_variant(ing, cfg: Config, prior, skip: list[str], gt) -> dict:
         stage = trainer.stage.name
         trainer.step()
         if trainer.global_step % CURVE_EVERY == 0 or trainer.stage_index != current:
-            E = trainer.snapshot().extrinsics
-            errs = mean_errors(extrinsic_errors(E, gt.extrinsics(), run_cfg.reference_name))
-            curve.append((trainer.global_step, round(time.perf_counter() - t0, 2), stage, *errs))
+            curve.append(curve_point(trainer.snapshot(), time.perf_counter() - t0, stage, gt, run_cfg.reference_name))
         if trainer.stage_index != current:
             rows.append((trainer.stages[current].name, *curve[-1][3:], time.perf_counter() - t0))
             current = trainer.stage_index
