@@ -12,6 +12,7 @@ import torch
 from tqdm import tqdm
 
 from .config import Config
+from .ingest.bag_health import BagHealth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
 from .method.trainer import Snapshot, Trainer
@@ -38,13 +39,17 @@ class IngestedBag:
     samples: list[Sample]
     stats: IngestStats
     seconds: float
+    health: BagHealth      # what the bag's files held: truncation, damage skipped, messages recovered
 
 
 def ingest_bag(bag: str | Path, cfg: Config, progress: bool = True) -> IngestedBag:
     """Decode, synchronise and gate a whole bag into training samples (the node's pipeline)."""
     t0 = time.perf_counter()
     samples: list[Sample] = []
-    with open_bag(bag) as reader:
+    with open_bag(bag, strict=cfg.ingest.strict) as reader:
+        health = reader.health
+        if health.summary():
+            print(f'bag {bag}:\n  ' + health.summary().replace('\n', '\n  '), file=sys.stderr)
         cams = resolve_cameras(reader, cfg)
         bar = progress_bar(progress, desc=f'ingest {Path(bag).name}', unit='msg')
 
@@ -58,7 +63,7 @@ def ingest_bag(bag: str | Path, cfg: Config, progress: bool = True) -> IngestedB
         bar.close()
     resolved = replace(cfg, cameras=cams.cameras, reference=cams.reference)
     resolved.validate()
-    return IngestedBag(resolved, cams, samples, stats, time.perf_counter() - t0)
+    return IngestedBag(resolved, cams, samples, stats, time.perf_counter() - t0, health)
 
 
 def describe_ingest(ing: IngestedBag) -> str:
@@ -201,6 +206,7 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
     data_used = {'bag': str(bags[0]) if len(bags) == 1 else [str(b) for b in bags], 'samples': len(samples),
                  'samples_seen': snap.samples_seen,
                  'ingest': ing.stats.as_dict() if len(bags) == 1 else [i.stats.as_dict() for i in ings],
+                 'bag_health': ing.health.as_dict() if len(bags) == 1 else [i.health.as_dict() for i in ings],
                  'ingest_seconds': round(sum(i.seconds for i in ings), 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step,
                  'stages': trainer.stage_ends, 'threads': torch.get_num_threads()}

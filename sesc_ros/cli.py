@@ -63,8 +63,23 @@ def _calibrate(args: argparse.Namespace) -> int:
     cfg = _load_cfg(args)
     if args.prior:
         cfg.ingest.prior_file = args.prior
+    cfg.ingest.strict = cfg.ingest.strict or args.strict
     return calibrate(args.bag, cfg, args.out, args.ground_truth, args.resume, not args.quiet,
                      use_prior=not args.no_prior)
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    from .calibrate import describe_ingest, ingest_bag
+
+    cfg = _load_cfg(args)
+    cfg.ingest.strict = cfg.ingest.strict or args.strict
+    ing = ingest_bag(args.bag, cfg, not args.quiet)
+    print(f'{args.bag}: {ing.health.messages} messages'
+          + (' (damaged: see above)' if ing.health.damaged else ' (intact)'))
+    print('cameras: ' + ', '.join(f'{c.name} ({c.image_topic})' for c in ing.cfg.cameras)
+          + f'; reference {ing.cfg.reference_name}')
+    print(describe_ingest(ing))
+    return 0
 
 
 def _pretrain(args: argparse.Namespace) -> int:
@@ -195,10 +210,20 @@ def build_parser() -> argparse.ArgumentParser:
                      help='ground-truth YAML (default: <bag>/ground_truth.yaml when it exists)')
     cal.add_argument('--resume', action='store_true', help='continue from <out>/checkpoint.pt')
     cal.add_argument('--no-prior', action='store_true', help='ignore /tf_static; start from zero / (pi, 0, pi)')
+    cal.add_argument('--strict', action='store_true',
+                     help='refuse a damaged bag (truncated, corrupt chunks, stale metadata) instead of '
+                          'calibrating from the messages it still holds')
     cal.add_argument('--prior', default=None, metavar='CALIBRATION',
                      help='start from a saved calibration.yaml or results folder (ingest.prior_file)')
     _add_config_args(cal)
     cal.set_defaults(handler=_calibrate)
+
+    ins = sub.add_parser('inspect', help='what a bag holds and what ingest makes of it: damage recovered, '
+                                         'cameras, training samples, drop counts')
+    ins.add_argument('bag')
+    ins.add_argument('--strict', action='store_true', help='refuse a damaged bag instead of recovering')
+    _add_config_args(ins)
+    ins.set_defaults(handler=_inspect)
 
     pre = sub.add_parser('pretrain', help='stage 1 only (depth + pose networks) over bags; save the networks')
     pre.add_argument('bags', nargs='+')

@@ -41,6 +41,8 @@ class IngestConfig:
     max_gap_factor: float = 1.8            # a triplet's frame gap may exceed the median by this factor
     frame_stride: int = 1                  # use every n-th rig frame as t-1 / t / t+1 neighbours
     use_prior: bool = True                 # start from /tf_static when the bag has it
+    strict: bool = False                   # refuse a damaged bag (truncated, corrupt, stale metadata)
+                                           # instead of calibrating from what it holds (--strict)
     prior_file: str = ''                   # start from this calibration.yaml / results folder instead
                                            # (e.g. the rig's last calibration; the live node's only prior)
     max_buffer_mb: float = 512.0           # live node: sample-buffer ceiling (oldest dropped first)

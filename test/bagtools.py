@@ -43,3 +43,24 @@ def drive_messages(n_frames=8, cams=('a', 'b'), size=(64, 64), speed=lambda i: 8
         msgs.append(('/odom', 'nav_msgs/msg/Odometry', t, bm.odometry_msg(t, np.eye(4), (v, 0, 0), (0, 0, 0.1))))
     msgs.sort(key=lambda m: m[2])
     return msgs
+
+
+def write_mcap(path: Path, messages: list[tuple[str, str, int, object]], chunk_size: int = 16_000,
+               compression: str = 'zstd', crcs: bool = True, chunked: bool = True) -> Path:
+    """A bare .mcap written with the mcap library (as ros2 bag record's writer does: chunks with
+    CRCs, compressed), for damage cases that rosbags' own writer does not produce."""
+    from mcap.writer import CompressionType, Writer
+
+    comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, '': CompressionType.NONE}[compression]
+    with open(path, 'wb') as fh:
+        w = Writer(fh, chunk_size=chunk_size, compression=comp, enable_crcs=crcs, use_chunking=chunked)
+        w.start(profile='ros2', library='sesc_ros tests')
+        channels = {}
+        for topic, msgtype, t, msg in messages:
+            if topic not in channels:
+                text = bm.TYPESTORE.generate_msgdef(msgtype, ros_version=2)[0]
+                sid = w.register_schema(msgtype, 'ros2msg', text.encode())
+                channels[topic] = w.register_channel(topic, 'cdr', sid)
+            w.add_message(channels[topic], t, bytes(bm.TYPESTORE.serialize_cdr(msg, msgtype)), t)
+        w.finish()
+    return path

@@ -2,6 +2,8 @@
 per-sequence residuals, and one clear error when the drives are of different rigs."""
 
 import json
+import shutil
+from pathlib import Path
 
 import pytest
 import yaml
@@ -51,3 +53,28 @@ def test_drives_of_different_rigs_are_refused(drives, tmp_path, capsys):
     rc = main(['calibrate', str(drives[0]), str(other), '--out', str(tmp_path / 'x'), '--quiet', *_sets(TINY)])
     assert rc == 2
     assert 'one rig per calibration' in capsys.readouterr().err
+
+
+def test_the_sample_bag_cut_at_half_calibrates_from_what_it_holds(tmp_path, capsys):
+    """A recorder killed half-way: the bag has no summary and its last chunk is cut. The run recovers
+    every complete message, says so, trains on them, and records it in report.json."""
+    sample = Path(__file__).resolve().parents[1] / 'bags' / 'ddad6_sample'
+    bag = tmp_path / 'half'
+    shutil.copytree(sample, bag)
+    mcap = next(bag.glob('*.mcap'))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:len(data) // 2])
+    out = tmp_path / 'out'
+    config = sample.parents[1] / 'config' / 'ddad6.yaml'
+    rc = main(['calibrate', str(bag), '--out', str(out), '--quiet', '--config', str(config),
+               *_sets([*TINY, 'train.init_checkpoint='])])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert 'recorder was stopped' in err and 'recovered' in err
+    report = json.loads((out / 'report.json').read_text())
+    health = report['data_used']['bag_health']
+    assert health['truncated'] and 1000 < health['messages'] < 3433  # the intact bag holds 3433
+    assert report['data_used']['samples'] > 30 and 'errors_vs_ground_truth' in report
+    assert not list(out.glob('.*.tmp'))  # results written whole (atomic writes leave no temporaries)
+    assert main(['calibrate', str(bag), '--out', str(tmp_path / 'strict'), '--quiet', '--strict', *_sets(TINY)]) == 2
+    assert 'damaged and --strict is set' in capsys.readouterr().err

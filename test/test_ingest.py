@@ -113,13 +113,13 @@ def test_missing_topic_lists_what_the_bag_holds(tmp_path):
     assert '/odom' in str(err.value) and 'nav_msgs/msg/Odometry' in str(err.value)
 
 
-def test_corrupt_and_truncated_bags_give_clear_errors(tmp_path):
+def test_unusable_bags_give_clear_errors(tmp_path):
+    """(Damaged but readable bags are recovered: test_bag_recovery.py.)"""
     bag = simulate(SimConfig(rig='stereo', seconds=0.5, workers=1), tmp_path / 'ok', progress=False)
     mcap = next(bag.glob('*.mcap'))
-    data = mcap.read_bytes()
-    mcap.write_bytes(data[: len(data) // 2])
+    mcap.write_bytes(mcap.read_bytes()[:30])  # the recorder died before the first message
     cfg = load_config(None, ['model.height=64', 'model.width=192'])
-    with pytest.raises(BagError, match='bag'):
+    with pytest.raises(BagError, match='no complete message'):
         _samples(bag, cfg)
     junk = tmp_path / 'junk.mcap'
     junk.write_bytes(b'not a bag at all' * 10)

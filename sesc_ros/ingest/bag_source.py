@@ -4,17 +4,15 @@ the shared ingest pipeline; camera discovery and the /tf_static prior."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
 
 from ..config import CameraConfig, Config
 from ..sample import Sample
+from .bag_files import open_bag
+from .bag_health import BagReader
 from .decode import (
     DecodeError,
     ImagePreparer,
@@ -30,27 +28,10 @@ from .tf_tree import Edges, add_transforms, frame_in_root
 IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
 INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
 VELOCITY_TYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/TwistStamped')
+__all__ = ['BagError', 'open_bag']
 
 
-@contextmanager
-def open_bag(path: str | Path) -> Iterator[AnyReader]:
-    """An open AnyReader for any supported bag; failures to open become one BagError line."""
-    path = Path(path)
-    if not path.exists():
-        raise BagError(f'bag: {path} does not exist')
-    store = Stores.ROS1_NOETIC if path.suffix == '.bag' else Stores.ROS2_JAZZY
-    try:
-        reader = AnyReader([path], default_typestore=get_typestore(store))
-        reader.open()
-    except Exception as exc:  # rosbags raises several reader error types
-        raise BagError(f'bag: cannot open {path}: {exc}') from None
-    try:
-        yield reader
-    finally:
-        reader.close()
-
-
-def describe_topics(reader: AnyReader) -> str:
+def describe_topics(reader: BagReader) -> str:
     rows = sorted({(c.topic, c.msgtype, c.msgcount) for c in reader.connections})
     return '\n'.join(f'  {t}  [{m}]  {n} msgs' for t, m, n in rows)
 
@@ -63,7 +44,7 @@ def _namespace(topic: str) -> str:
     return '/'.join(parts)
 
 
-def discover_cameras(reader: AnyReader) -> list[CameraConfig]:
+def discover_cameras(reader: BagReader) -> list[CameraConfig]:
     """Image topics paired with a CameraInfo topic in the same namespace."""
     infos = {_namespace(c.topic): c.topic for c in reader.connections if c.msgtype == INFO_TYPE}
     cams, seen = [], set()
@@ -77,7 +58,7 @@ def discover_cameras(reader: AnyReader) -> list[CameraConfig]:
     return cams
 
 
-def read_tf_static(reader: AnyReader, topic: str = '/tf_static') -> Edges:
+def read_tf_static(reader: BagReader, topic: str = '/tf_static') -> Edges:
     """child frame -> (parent frame, T_parent_child) from every /tf_static message."""
     conns = [c for c in reader.connections if c.topic == topic]
     edges: Edges = {}
@@ -107,16 +88,20 @@ class BagCameras:
         return {n: np.linalg.inv(T) @ T_ref for n, T in self.T_base_cam.items()}
 
 
-def _first_message(reader: AnyReader, topic: str):
+def _first_message(reader: BagReader, topic: str):
+    """The first message on ``topic`` that deserializes (a corrupt one is counted later, in replay)."""
     conns = [c for c in reader.connections if c.topic == topic]
     if not conns:
         return None
     for conn, _, raw in reader.messages(connections=conns):
-        return reader.deserialize(raw, conn.msgtype)
+        try:
+            return reader.deserialize(raw, conn.msgtype)
+        except Exception:  # rosbags' serde raises several error types on corrupt bytes
+            continue
     return None
 
 
-def resolve_cameras(reader: AnyReader, cfg: Config) -> BagCameras:
+def resolve_cameras(reader: BagReader, cfg: Config) -> BagCameras:
     """Configured cameras checked against the bag (or discovered), with frame ids and prior."""
     topics = {c.topic: c.msgtype for c in reader.connections}
     cams = [CameraConfig(**c.__dict__) for c in cfg.cameras] if cfg.cameras else discover_cameras(reader)
@@ -158,7 +143,7 @@ def resolve_cameras(reader: AnyReader, cfg: Config) -> BagCameras:
     return BagCameras(cams, reference, T_base, root, levers=levers, lever_note=note)
 
 
-def _odometry_levers(reader: AnyReader, cfg: Config, edges: dict[str, tuple[str, np.ndarray]],
+def _odometry_levers(reader: BagReader, cfg: Config, edges: dict[str, tuple[str, np.ndarray]],
                      T_base: dict[str, np.ndarray], root: str) -> tuple[dict[str, np.ndarray], str]:
     """Each camera's position in the frame the odometry's twist is given in (Odometry: its child
     frame; TwistStamped: its header frame), when /tf_static connects them; else none."""
@@ -187,7 +172,7 @@ def _most_forward(cams: list[CameraConfig], T_base: dict[str, np.ndarray]) -> st
     return cams[0].name
 
 
-def _auto_neighbors(reader: AnyReader, cams: list[CameraConfig], T_base: dict[str, np.ndarray]) -> None:
+def _auto_neighbors(reader: BagReader, cams: list[CameraConfig], T_base: dict[str, np.ndarray]) -> None:
     """Cameras whose fields of view overlap (from the prior's optical axes and each camera's K)."""
     if len(T_base) != len(cams):
         for c in cams:  # no prior: assume every camera may overlap every other
@@ -209,7 +194,7 @@ def _auto_neighbors(reader: AnyReader, cams: list[CameraConfig], T_base: dict[st
                 c.neighbors.append(o.name)
 
 
-def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sample], None],
+def replay(reader: BagReader, cfg: Config, cams: BagCameras, sink: Callable[[Sample], None],
            progress: Callable[[int, int], None] | None = None) -> IngestStats:
     """Every message of the bag in log-time order through the shared ingest pipeline."""
     names = [c.name for c in cams.cameras]
@@ -241,7 +226,13 @@ def replay(reader: AnyReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
                 progress(done, total)
             kind, name = by_topic[conn.topic]
             try:
-                msg = reader.deserialize(raw, conn.msgtype)
+                try:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                except Exception as exc:  # a corrupt payload that the storage layer could not detect
+                    if cfg.ingest.strict:
+                        raise BagError(f'bag: message {done} on {conn.topic} does not deserialize and '
+                                       f'--strict is set: {type(exc).__name__}: {exc}') from None
+                    raise DecodeError(str(exc), 'corrupt_message') from None
                 if kind == 'velocity':
                     if conn.msgtype not in VELOCITY_TYPES:
                         raise BagError(f'odometry_topic: {conn.topic} has type {conn.msgtype}, '

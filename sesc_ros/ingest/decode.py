@@ -149,14 +149,21 @@ class ImagePreparer:
         return img
 
 
+MAX_SPEED = 150.0  # m/s; faster odometry is a corrupt or unit-confused message, not a vehicle
+MAX_RATE = 20.0    # rad/s
+
+
 def decode_velocity(msg, msgtype: str) -> tuple[float, float, tuple[float, float]]:
     """Odometry (twist in child frame) or TwistStamped -> (forward speed m/s, yaw rate rad/s,
     (roll rate, pitch rate) rad/s; zeros from sources that give only the yaw rate)."""
     twist = msg.twist.twist if msgtype.endswith('Odometry') else msg.twist
     lin = np.array([twist.linear.x, twist.linear.y, twist.linear.z], float)
-    v = float(np.linalg.norm(lin)) * (-1.0 if lin[0] < 0 else 1.0)
+    with np.errstate(over='ignore', invalid='ignore'):  # a corrupt message: inf, refused below
+        v = float(np.linalg.norm(lin)) * (-1.0 if lin[0] < 0 else 1.0)
     w = float(twist.angular.z)
     tilt = (float(twist.angular.x), float(twist.angular.y))
     if not (np.isfinite(v) and np.isfinite(w) and np.isfinite(tilt).all()):
         raise DecodeError(f'non-finite velocity ({v}, {w}, {tilt})', reason='bad_velocity')
+    if abs(v) > MAX_SPEED or max(abs(w), *map(abs, tilt)) > MAX_RATE:
+        raise DecodeError(f'implausible velocity ({v} m/s, {w} rad/s)', reason='bad_velocity')
     return v, w, tilt

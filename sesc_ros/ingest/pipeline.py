@@ -27,8 +27,9 @@ DROP_REASONS = {
     'reversing': 'vehicle reversing (ingest.allow_reverse is false)',
     'gap': 'frames missing between t-1 and t+1',
     'no_odometry': 'no velocity covering the frame times',
-    'bad_velocity': 'non-finite velocity message',
+    'bad_velocity': 'non-finite or implausible velocity message (over 150 m/s or 20 rad/s)',
     'decode': 'message could not be decoded',
+    'corrupt_message': 'message bytes do not deserialize (a corrupt record in the bag)',
     'size_mismatch': 'image size differs from its camera_info',
     'no_camera_info': 'image before its camera_info',
 }

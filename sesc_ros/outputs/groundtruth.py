@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from ..transforms import quaternion_from_matrix
+from .atomic import write_text_atomic
 from .errors import OutputError
 
 FORMAT = 'sesc_ground_truth/1'
@@ -76,7 +77,7 @@ def write_ground_truth(path: Path, gt: GroundTruth, extra: dict | None = None) -
         cams.append(entry)
     doc = {'format': FORMAT, 'direction': DIRECTION, 'reference': gt.reference, 'cameras': cams}
     doc.update(extra or {})
-    Path(path).write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
+    write_text_atomic(path, yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
 
 
 def read_ground_truth(path: Path) -> GroundTruth:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path
+
 
 def plot_time_to_accuracy(path: Path, results: dict, title: str) -> None:
     """Mean translation / rotation error against wall time, one line per variant, stage ends marked."""
@@ -26,5 +28,6 @@ def plot_time_to_accuracy(path: Path, results: dict, title: str) -> None:
     axes[0].legend(fontsize=8)
     axes[0].set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format='png')
     plt.close(fig)

@@ -13,6 +13,7 @@ import yaml
 
 from ..method.trainer import Snapshot
 from ..transforms import matrix_from_quaternion, quaternion_from_matrix, rotation_angle_deg, rpy_from_matrix, transform
+from .atomic import atomic_path, write_text_atomic
 from .errors import OutputError
 from .evaluation import CameraError, extrinsic_errors, format_table, mean_errors
 from .groundtruth import GroundTruth
@@ -41,7 +42,7 @@ def _camera_entry(name: str, frame_id: str, ref_frame: str, E: np.ndarray) -> di
 
 
 def _write_calibration_yaml(path: Path, doc: dict) -> None:
-    path.write_text(yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
+    write_text_atomic(path, yaml.safe_dump(doc, sort_keys=False, width=120, default_flow_style=None))
 
 
 def describe_prior(path: str, missing: list[str]) -> str:
@@ -104,8 +105,8 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
                           'residual': _change(E[c.name], snap.extrinsics[c.name])} for c in cameras]}
             for q, E in enumerate(snap.sequence_extrinsics)]
     _write_calibration_yaml(out_dir / 'calibration.yaml', doc)
-    (out_dir / 'calibration.urdf.xml').write_text(urdf_snippet(snap.extrinsics, cameras, reference))
-    (out_dir / 'static_transforms.sh').write_text(static_transform_lines(snap.extrinsics, cameras, reference))
+    write_text_atomic(out_dir / 'calibration.urdf.xml', urdf_snippet(snap.extrinsics, cameras, reference))
+    write_text_atomic(out_dir / 'static_transforms.sh', static_transform_lines(snap.extrinsics, cameras, reference))
     report = dict(doc)
     if ground_truth is not None:
         errs = extrinsic_errors(snap.extrinsics, ground_truth.extrinsics(), reference)
@@ -115,7 +116,7 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
         focal = intrinsics_errors(refined, camera_info or {}, ground_truth)
         if focal:
             report['intrinsics_vs_ground_truth'] = focal
-    (out_dir / 'report.json').write_text(json.dumps(report, indent=2))
+    write_text_atomic(out_dir / 'report.json', json.dumps(report, indent=2))
     if log:
         plot_convergence(out_dir / 'convergence.png', log, reference, ground_truth, stage_names or [])
     return report
@@ -286,5 +287,6 @@ def plot_convergence(path: Path, log: list[dict], reference: str, gt: GroundTrut
     axes[0].legend(fontsize=8, ncol=3)
     axes[0].set_title('sesc_ros calibration convergence' + (' (errors vs ground truth)' if E_gt is not None else ''))
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format='png')
     plt.close(fig)
