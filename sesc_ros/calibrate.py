@@ -15,6 +15,7 @@ from .config import Config
 from .ingest.bag_health import BagHealth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
+from .method.step_guard import TrainingDivergedError
 from .method.trainer import Snapshot, Trainer
 from .outputs.evaluation import extrinsic_errors, format_table, mean_errors
 from .outputs.groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
@@ -172,7 +173,7 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
                            'start (prior)' if prior else 'start (zero / backward init)'), file=sys.stderr)
     bar = progress_bar(progress, total=total, initial=trainer.global_step, desc='calibrate', unit='step')
     t0 = time.perf_counter()
-    interrupted = False
+    interrupted, diverged = False, ''
     current = trainer.snapshot().stage_index
     curve: list[tuple] = []  # (step, seconds, stage, mean m, mean deg) against ground truth: time to accuracy
     try:
@@ -199,6 +200,8 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
                 bar.set_postfix(_error_postfix(snap, gt, ing.cfg.reference_name))
     except KeyboardInterrupt:
         interrupted = True
+    except TrainingDivergedError as exc:  # the model holds the last good state: save it, then say so
+        diverged = str(exc)
     finally:
         bar.close()
     trainer.save_checkpoint()
@@ -209,7 +212,8 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
                  'bag_health': ing.health.as_dict() if len(bags) == 1 else [i.health.as_dict() for i in ings],
                  'ingest_seconds': round(sum(i.seconds for i in ings), 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step,
-                 'stages': trainer.stage_ends, 'threads': torch.get_num_threads()}
+                 'stages': trainer.stage_ends, 'threads': torch.get_num_threads(),
+                 'bad_steps': trainer.guard.faults.as_dict()}
     if curve:
         data_used['time_to_accuracy'] = curve
     report = write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt,
@@ -218,6 +222,9 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
     if curve:
         plot_time_to_accuracy(out_dir / 'time_to_accuracy.png', {'sesc calibrate': {'curve': curve}},
                               f'{bags[0].name}: error against training time ({torch.get_num_threads()} threads)')
+    if diverged:
+        print(f'sesc calibrate: error: {diverged}; results of the last good state in {out_dir}', file=sys.stderr)
+        return 4
     if interrupted:
         print(f'\ninterrupted at step {snap.global_step}; partial results in {out_dir}. '
               f'Continue with: sesc calibrate {" ".join(map(str, bags))} --out {out_dir} --resume', file=sys.stderr)

@@ -99,6 +99,8 @@ class TrainConfig:
     stages: dict[str, StageConfig] = field(default_factory=dict)  # per-stage overrides by name
     init_checkpoint: str = ''              # networks from a checkpoint this project produced
     window: int = 50                       # steps for parameter-change / loss-trend signals
+    max_bad_steps: int = 10                # non-finite / exploding steps in a row (each undone, rate
+                                           # halved) before the run stops with what it had
     use_extrinsics: bool = True            # false: SESC-dagger ablation (no spatial / pose-consistency terms)
     learn_intrinsics: bool = False         # SESC(I): refine each camera's fx, fy, cx, cy (every stage but 2)
     lr_intrinsics: float = 1e-3            # Adam rate on (log fx, log fy, cx / W, cy / H) corrections

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import collections
 import importlib
-import math
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -30,6 +29,7 @@ from .networks import select_device
 from .rig import LearnableRig
 from .rotation_stage import RotationStage
 from .snapshot import Quality, Snapshot
+from .step_guard import StepGuard
 
 MAX_LOG_ROWS = 20_000
 POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
@@ -65,6 +65,8 @@ class Trainer:
         self.stage2 = RotationStage()
         self.depth_cache = FrozenDepthCache()
         self.monitor = ConvergenceMonitor(cfg.train.window)
+        self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
+        self._retry = 0  # bad steps in a row at this step number (each retry draws other samples)
         self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
         self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
@@ -144,6 +146,7 @@ class Trainer:
         self.stage_index += 1
         self.stage_step = 0
         self.optimizer = None
+        self.guard.stage_started()
         if not self.finished:  # the last stage's window stays for the final quality signals
             self.monitor.clear_window()
         self.save_checkpoint()
@@ -156,7 +159,8 @@ class Trainer:
             self.stage2.motion_cache(self.model, self.source, tc.seed, self.device, self.monitor.record_motion)
             pc, parts = self.stage2.loss(self.model, tc)
             return {'pose_consistency': pc.float(), **{k: v.float() for k, v in parts.items()}}, []
-        rng = np.random.default_rng([tc.seed, self.global_step])
+        # a retry after a bad step draws other samples (the same ones would fail the same way)
+        rng = np.random.default_rng([tc.seed, self.global_step] + ([self._retry] if self._retry else []))
         picks = rng.integers(len(self.source), size=tc.batch_size)
         samples = [self.source[int(i)] for i in picks]
         with record_function('collate'):
@@ -180,25 +184,33 @@ class Trainer:
             self.configure_stage()
         t0 = time.perf_counter()
         tc = self.cfg.train
-        torch.manual_seed(tc.seed * 1_000_003 + self.global_step)
+        torch.manual_seed(tc.seed * 1_000_003 + self.global_step + 7919 * self._retry)
         terms, samples = self._stage_terms(stage)
         # in the terms' own order: a set's order changes with the process's string hash seed
         loss = sum(v for k, v in terms.items() if k in stage.losses or k == 'sequence_residual')
         assert self.optimizer is not None
         self.optimizer.zero_grad(set_to_none=True)
-        if isinstance(loss, torch.Tensor) and loss.requires_grad:
+        losses = {k: float(v.detach()) for k, v in terms.items()}
+        losses['total'] = float(loss.detach()) if isinstance(loss, torch.Tensor) else float(loss)
+        fault = self.guard.loss_fault(losses)
+        if not fault and isinstance(loss, torch.Tensor) and loss.requires_grad:
             with record_function('backward'):
                 loss.backward()
             with record_function('optimizer'):
                 params = [p for g in self.optimizer.param_groups for p in g['params']]
-                torch.nn.utils.clip_grad_value_(params, tc.grad_clip)
-                self.optimizer.step()
-            if self.scheduler is not None:
+                fault = self.guard.gradient_fault(params)
+                if not fault:
+                    torch.nn.utils.clip_grad_value_(params, tc.grad_clip)
+                    self.optimizer.step()
+                    fault = self.guard.update_fault(params, self.rig.translation.detach())
+            if self.scheduler is not None and not fault:
                 self.scheduler.step()
-        losses = {k: float(v.detach()) for k, v in terms.items()}
-        losses['total'] = float(loss.detach()) if isinstance(loss, torch.Tensor) else float(loss)
-        if not all(math.isfinite(v) for v in losses.values()):
-            raise FloatingPointError(f'non-finite loss in stage {stage.name}: {losses}')
+        if fault:  # undone and counted; the caller sees the losses of the step that was not taken
+            self._retry += 1
+            self.guard.bad_step(fault, self.model, self.optimizer, stage.name)
+            return losses
+        self._retry = 0
+        self.guard.good_step(self.model, self.optimizer)
         self.stage_step += 1
         self.global_step += 1
         self.samples_seen += len(samples)
@@ -242,6 +254,7 @@ class Trainer:
         self.stage_index = len(self.stages) - 1
         self.stage_step = 0
         self.optimizer = None
+        self.guard.stage_started()
 
     # ---- signals --------------------------------------------------------------------------------
     def quality(self) -> Quality:

@@ -19,7 +19,8 @@ def plot_time_to_accuracy(path: Path, results: dict, title: str) -> None:
     for label, r in results.items():
         c = np.array([(p[1], p[3], p[4]) for p in r['curve']], dtype=float)
         for ax, col in zip(axes, (1, 2), strict=True):
-            line, = ax.semilogy(c[:, 0] / 60.0, c[:, col], label=label)
+            # (an exact zero, a start at the truth, has no place on a log axis)
+            line, = ax.semilogy(c[:, 0] / 60.0, np.maximum(c[:, col], 1e-9), label=label)
             ends = [p for p, q in zip(r['curve'], r['curve'][1:], strict=False) if p[2] != q[2]]
             ax.plot([p[1] / 60.0 for p in ends], [p[2 + col] for p in ends], 'o', color=line.get_color(), ms=4)
     axes[0].set_ylabel('mean translation error [m]')

@@ -33,11 +33,15 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
     if kept:  # stage 2 found the ego-motion of these cameras inconsistent with any rigid rig
         values['stage2_kept_start'] = ' '.join(kept)
     values.update({f'dropped.{k}': v for k, v in stats['dropped'].items() if v})
+    faults = node.trainer.guard.faults
+    values.update({f'bad_steps.{k}': v for k, v in faults.counts.items()})
     inputs_stale = (not node.last_image or now - max(node.last_image.values()) > stale_s)
     speed = node.last_velocity[0] if node.last_velocity else 0.0
     values['speed_mps'] = f'{speed:.2f}'
     if node.thread.error:
         level, msg = DiagnosticStatus.ERROR, f'trainer failed: {node.thread.error}'
+    elif faults.in_a_row:
+        level, msg = DiagnosticStatus.WARN, f'undid a bad training step ({faults.last}); retrying at half the rate'
     elif inputs_stale:
         level, msg = DiagnosticStatus.STALE, f'no camera images for {stale_s:.1f} s'
     elif abs(speed) < node.cfg.ingest.min_speed:
