@@ -42,10 +42,11 @@ class IngestStats:
     samples: int = 0
     velocities: int = 0
     dropped: dict[str, int] = field(default_factory=lambda: collections.defaultdict(int))
+    clock_jumps: int = 0   # stamps that went back (a bag looped with use_sim_time): ingest restarted
 
     def as_dict(self) -> dict:
         return {'images': dict(self.images), 'rig_frames': self.rig_frames, 'samples': self.samples,
-                'velocities': self.velocities, 'dropped': dict(self.dropped)}
+                'velocities': self.velocities, 'dropped': dict(self.dropped), 'clock_jumps': self.clock_jumps}
 
 
 @dataclass
@@ -131,6 +132,10 @@ def configured_levers(cfg: Config) -> dict[str, np.ndarray]:
     return {c.name: np.asarray(c.position, float) for c in cfg.cameras}
 
 
+CLOCK_JUMP_NS = 1_000_000_000  # a stamp this far behind the latest is a clock that jumped back, not jitter
+MAX_PENDING = 64               # images per camera awaiting partners (a flood, or a silent reference camera)
+
+
 class IngestPipeline:
     """Thread-safe: camera callbacks and the velocity callback may run on different threads."""
 
@@ -171,6 +176,8 @@ class IngestPipeline:
             if not (np.isfinite(v) and np.isfinite(w) and np.isfinite(tilt).all()):
                 self.stats.dropped['bad_velocity'] += 1
                 return
+            if self.velocity.t and stamp < self.velocity.latest - CLOCK_JUMP_NS:
+                self._restart_time()
             self.velocity.add(stamp, v, w, tilt)
             self.stats.velocities += 1
             self._flush_waiting(final=False)
@@ -182,6 +189,8 @@ class IngestPipeline:
             if name not in self.K:
                 self.stats.dropped['no_camera_info'] += 1
                 return
+            if stamp < max(self._last_frame_stamp, self._last_used.get(name, -1)) - CLOCK_JUMP_NS:
+                self._restart_time()
             q = self._pending[name]
             last = self._last_used.get(name, -1)
             if stamp in q or stamp == last:
@@ -191,6 +200,9 @@ class IngestPipeline:
                 self.stats.dropped['out_of_order'] += 1
                 return
             q[stamp] = rgb
+            while len(q) > MAX_PENDING:  # bounded however fast one camera publishes
+                q.popitem(last=False)
+                self.stats.dropped['unmatched'] += 1
             self._match()
 
     def finish(self) -> None:
@@ -202,6 +214,21 @@ class IngestPipeline:
                 q.clear()
 
     # ---- internals (lock held) ------------------------------------------------------------------
+    def _restart_time(self) -> None:
+        """The clock went back: what is buffered belongs to the other timeline; start afresh (no
+        triplet may span the jump, no negative interval reaches the velocity integration)."""
+        self.stats.clock_jumps += 1
+        for q in self._pending.values():
+            self.stats.dropped['unmatched'] += len(q)
+            q.clear()
+        self.stats.dropped['no_odometry'] += len(self._waiting)
+        self._waiting.clear()
+        self._frames.clear()
+        self._gaps.clear()
+        self._last_frame_stamp = -1
+        self._last_used = {}
+        self.velocity = VelocityBuffer(self.velocity.max_len)
+
     def _match(self) -> None:
         ref_q = self._pending[self.names[self.ref]]
         while ref_q:

@@ -44,6 +44,9 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
         level, msg = DiagnosticStatus.WARN, f'undid a bad training step ({faults.last}); retrying at half the rate'
     elif inputs_stale:
         level, msg = DiagnosticStatus.STALE, f'no camera images for {stale_s:.1f} s'
+    elif not node.last_velocity or now - node.last_velocity[1] > stale_s:
+        level, msg = DiagnosticStatus.WARN, (f'no odometry for {stale_s:.1f} s on {node.cfg.odometry_topic}: '
+                                             f'no metric scale, frames wait and are not trained on')
     elif abs(speed) < node.cfg.ingest.min_speed:
         level, msg = DiagnosticStatus.WARN, (f'vehicle stopped ({speed:.2f} m/s < ingest.min_speed): '
                                              f'no supervision, samples gated')
