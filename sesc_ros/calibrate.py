@@ -49,8 +49,9 @@ def ingest_bag(bag: str | Path, cfg: Config, progress: bool = True) -> IngestedB
     samples: list[Sample] = []
     with open_bag(bag, strict=cfg.ingest.strict) as reader:
         health = reader.health
-        if health.summary():
-            print(f'bag {bag}:\n  ' + health.summary().replace('\n', '\n  '), file=sys.stderr)
+        summary = health.summary()
+        if summary:
+            print(f'bag {bag}:\n  ' + summary.replace('\n', '\n  '), file=sys.stderr)
         cams = resolve_cameras(reader, cfg)
         bar = progress_bar(progress, desc=f'ingest {Path(bag).name}', unit='msg')
 

@@ -58,6 +58,9 @@ def test_truncated_mcap_keeps_every_complete_message(tmp_path, drive, compressio
         assert len(part) == whole
     with pytest.raises(BagError, match='--strict'):
         _read(cut, strict=True)
+    cut.write_bytes(data[:_chunk_offsets(data)[0] + 9 + 10])  # the end falls inside the first chunk's header
+    with pytest.raises(BagError, match='no complete message'):
+        _read(cut)
 
 
 def _chunk_offsets(data: bytes) -> list[int]:

@@ -80,13 +80,11 @@ class McapReader:
                                                  'definition was in a damaged part (unattributable)'))
                 self._orphans = 0
         by_topic: dict[tuple[str, str], Connection] = {}
-        for conn in self._channels.values():  # a split bag repeats its channels in every file
-            key = (conn.topic, conn.msgtype)
-            if key in by_topic:
-                by_topic[key].msgcount += conn.msgcount
-                self._channels = {k: (by_topic[key] if v is conn else v) for k, v in self._channels.items()}
-            else:
-                by_topic[key] = conn
+        for key, conn in list(self._channels.items()):  # a split bag repeats its channels in every file
+            first = by_topic.setdefault((conn.topic, conn.msgtype), conn)
+            if first is not conn:
+                first.msgcount += conn.msgcount
+                self._channels[key] = first
         self.connections = sorted(by_topic.values(), key=lambda c: c.id)
         self.health.messages = sum(c.msgcount for c in self.connections)
         self._register_types()
@@ -133,11 +131,7 @@ class McapReader:
                     loose = None
                 elif op == OP_MESSAGE:
                     t = self._count_message(file, buf, content, length)
-                    if loose is None:
-                        loose = _Segment(file, pos, 0, t, t, loose=True)
-                        self._segments.append(loose)
-                    loose.length = content + length - loose.offset
-                    loose.start, loose.end = min(loose.start, t), max(loose.end, t)
+                    loose = self._extend_loose(loose, file, pos, content + length, t)
                 else:
                     self._read_definition(file, op, buf, content, length)
                 pos = content + length
@@ -154,27 +148,33 @@ class McapReader:
     def _salvage_cut_chunk(self, file: int, buf: mmap.mmap | bytes, content: int) -> int:
         """The complete messages of an uncompressed chunk that the end of the file cut (a compressed
         one cannot be read in part); they become a loose segment. Returns how many."""
-        try:
+        seg, kept = None, 0
+        try:  # (a file cut inside the chunk's own header has no records to keep)
             p = content + _CHUNK_HEAD.size
             clen = _U32.unpack_from(buf, p)[0]
             if clen != 0:
                 return 0
             p += 4 + 8
-            seg, kept = None, 0
             for op, q, n in self._records(buf, p):
                 if op == OP_MESSAGE:
                     t = self._count_message(file, buf, q, n)
                     kept += 1
-                    if seg is None:
-                        seg = _Segment(file, p, 0, t, t, loose=True)
-                        self._segments.append(seg)
-                    seg.length = q + n - p
-                    seg.start, seg.end = min(seg.start, t), max(seg.end, t)
+                    seg = self._extend_loose(seg, file, p, q + n, t)
                 else:
                     self._read_definition(file, op, buf, q, n)
         except (StorageDamageError, struct.error):
             pass
         return kept
+
+    def _extend_loose(self, seg: _Segment | None, file: int, first: int, end: int, t: int) -> _Segment:
+        """A run of messages read straight from the file (outside chunks, or the complete part of a
+        cut chunk): started at record offset ``first`` when new, extended to ``end`` and time ``t``."""
+        if seg is None:
+            seg = _Segment(file, first, 0, t, t, loose=True)
+            self._segments.append(seg)
+        seg.length = end - seg.offset
+        seg.start, seg.end = min(seg.start, t), max(seg.end, t)
+        return seg
 
     def _resync(self, file: int, buf: mmap.mmap | bytes, pos: int) -> int | None:
         """The offset of the next chunk record that parses completely, or None."""

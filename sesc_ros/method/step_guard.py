@@ -27,7 +27,7 @@ class StepFaults:
 
     counts: dict[str, int] = field(default_factory=dict)
     restored: int = 0
-    in_a_row: int = 0
+    in_a_row: int = 0   # also the trainer's retry number: each retry draws other samples
     last: str = ''
 
     def as_dict(self) -> dict:
@@ -81,7 +81,8 @@ class StepGuard:
                  stage: str) -> None:
         """Count it, restore the last good state, halve the rates; raise after too many in a row."""
         f = self.faults
-        f.counts[kind.split(' (')[0]] = f.counts.get(kind.split(' (')[0], 0) + 1
+        key = kind.split(' (')[0]  # the kind without its details
+        f.counts[key] = f.counts.get(key, 0) + 1
         f.in_a_row += 1
         f.last = kind
         rates = [g['lr'] for g in optimizer.param_groups] if optimizer is not None else []

@@ -66,7 +66,6 @@ class Trainer:
         self.depth_cache = FrozenDepthCache()
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
-        self._retry = 0  # bad steps in a row at this step number (each retry draws other samples)
         self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
         self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
@@ -160,7 +159,8 @@ class Trainer:
             pc, parts = self.stage2.loss(self.model, tc)
             return {'pose_consistency': pc.float(), **{k: v.float() for k, v in parts.items()}}, []
         # a retry after a bad step draws other samples (the same ones would fail the same way)
-        rng = np.random.default_rng([tc.seed, self.global_step] + ([self._retry] if self._retry else []))
+        retry = self.guard.faults.in_a_row
+        rng = np.random.default_rng([tc.seed, self.global_step] + ([retry] if retry else []))
         picks = rng.integers(len(self.source), size=tc.batch_size)
         samples = [self.source[int(i)] for i in picks]
         with record_function('collate'):
@@ -184,7 +184,7 @@ class Trainer:
             self.configure_stage()
         t0 = time.perf_counter()
         tc = self.cfg.train
-        torch.manual_seed(tc.seed * 1_000_003 + self.global_step + 7919 * self._retry)
+        torch.manual_seed(tc.seed * 1_000_003 + self.global_step + 7919 * self.guard.faults.in_a_row)
         terms, samples = self._stage_terms(stage)
         # in the terms' own order: a set's order changes with the process's string hash seed
         loss = sum(v for k, v in terms.items() if k in stage.losses or k == 'sequence_residual')
@@ -206,10 +206,8 @@ class Trainer:
             if self.scheduler is not None and not fault:
                 self.scheduler.step()
         if fault:  # undone and counted; the caller sees the losses of the step that was not taken
-            self._retry += 1
             self.guard.bad_step(fault, self.model, self.optimizer, stage.name)
             return losses
-        self._retry = 0
         self.guard.good_step(self.model, self.optimizer)
         self.stage_step += 1
         self.global_step += 1
