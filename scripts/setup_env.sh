@@ -6,15 +6,16 @@ root="$(cd "$(dirname "$0")/.." && pwd)"
 venv="$root/.venv"
 python="${PYTHON:-python3}"
 stamp="$venv/.sesc_setup_stamp"
-key="$(cat "$root/requirements.txt" "$root/setup.py" "$root/setup.cfg" "$root/package.xml" | sha256sum | cut -d' ' -f1)"
+key="$(cat "$root/requirements.txt" "$root/requirements-interfaces.txt" "$root/setup.py" "$root/setup.cfg" "$root/package.xml" | sha256sum | cut -d' ' -f1)"
 
 if [[ -f "$stamp" && "$(cat "$stamp")" == "$key" && -x "$venv/lib/sesc_ros/calibrator" ]]; then
-  exit 0
+  exec bash "$root/scripts/build_interfaces.sh" "$venv"  # its own stamp: a no-op when built
 fi
 
 echo "[setup] creating $venv"
 [[ -x "$venv/bin/python" ]] || "$python" -m venv "$venv"
-"$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$root/requirements.txt"
+"$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$root/requirements.txt" \
+  -r "$root/requirements-interfaces.txt"
 # Editable install of the Python package (code changes need no reinstall).
 "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e "$root"
 # Editable wheels skip setup.py's data_files, so lay out the ament share like
@@ -25,5 +26,7 @@ for item in package.xml config launch checkpoints; do ln -sfn "$root/$item" "$ve
 # pip puts console scripts in bin/; `ros2 run` looks in <prefix>/lib/<package>/ (colcon does this via setup.cfg).
 mkdir -p "$venv/lib/sesc_ros"
 install -m 755 "$venv/bin/calibrator" "$venv/lib/sesc_ros/calibrator"
+# tf2_msgs (for /tf_static in and out) has no wheel: build it from its interface definition
+bash "$root/scripts/build_interfaces.sh" "$venv"
 echo "$key" > "$stamp"
 echo "[setup] done"

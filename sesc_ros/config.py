@@ -40,12 +40,13 @@ class IngestConfig:
     velocity_tolerance_ms: float = 60.0    # velocity may end this long before / start after a triplet (held)
     max_gap_factor: float = 1.8            # a triplet's frame gap may exceed the median by this factor
     frame_stride: int = 1                  # use every n-th rig frame as t-1 / t / t+1 neighbours
-    use_prior: bool = True                 # start from /tf_static when the bag has it
+    use_prior: bool = True                 # start from /tf_static (the bag's, or the live topic's)
     strict: bool = False                   # refuse a damaged bag (truncated, corrupt, stale metadata)
                                            # instead of calibrating from what it holds (--strict)
     prior_file: str = ''                   # start from this calibration.yaml / results folder instead
                                            # (e.g. the rig's last calibration; the live node's only prior)
-    max_buffer_mb: float = 512.0           # live node: sample-buffer ceiling (oldest dropped first)
+    max_buffer_mb: float = 512.0           # live node: sample-buffer ceiling
+    buffer_policy: str = 'informative'     # live node, when full: informative (keep the turns) | fifo
     lever_arm: bool = True                 # scale each camera's translation by the distance it travels
                                            # (vehicle speed + turn x its /tf_static position in the
                                            # odometry's frame); false or no /tf_static: the vehicle's
@@ -124,6 +125,8 @@ class NodeConfig:
     input_qos: str = 'sensor_data'         # sensor_data (best effort) | reliable (e.g. for bags replayed reliably)
     stale_after_s: float = 2.0             # diagnostics go STALE when a camera is silent this long
     min_samples: int = 20                  # samples buffered before the trainer starts
+    tf_wait_s: float = 5.0                 # wait this long for /tf_static to mount every camera before
+                                           # training without it (0: don't wait); images wait too
     after_convergence: str = 'refine'      # refine (keep training at the last stage) | idle
     load_on_start: str = ''                # a checkpoint.pt to resume from
     save_dir: str = 'results/live'         # ~/save writes the results folder here

@@ -57,17 +57,15 @@ def test_an_image_flood_or_a_silent_reference_stays_bounded_and_counted():
 
 
 def test_node_diagnostics_name_the_fault_and_the_node_stays_up(tmp_path):
-    from sesc_ros.bench.node import node_parameters
+    from nodetools import node_params
+
     from sesc_ros.ros.diagnostics import trainer_diagnostics
     from sesc_ros.ros.node import CalibratorNode
 
-    tiny = ['model.height=64', 'model.width=96', 'model.encoder_channels=[8,8,8,8,8]',
-            'model.decoder_channels=[8,8,8,8,8]', 'model.scales=1', 'train.init_checkpoint=',
-            f'node.save_dir={tmp_path}', 'node.min_samples=1', 'train.checkpoint_every=0']
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
-        params = [rclpy.parameter.Parameter(k, value=v) for k, v in node_parameters('config/ddad6.yaml', tiny)]
+        params = node_params([f'node.save_dir={tmp_path}', 'node.min_samples=1', 'node.tf_wait_s=0.0'])
         node = CalibratorNode(context=ctx, parameter_overrides=params)
         now = time.monotonic()
 

@@ -2,7 +2,6 @@
 
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,14 +11,15 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
+from nodetools import FRAMES, LATCHED, SAMPLE, node_params, wait_for
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, CompressedImage
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
-from sesc_ros.bench.node import node_parameters
 from sesc_ros.ingest.bag_source import open_bag
 from sesc_ros.outputs.groundtruth import read_ground_truth
 from sesc_ros.outputs.results import FORMAT, evaluate_table
@@ -31,28 +31,12 @@ TYPES = {'sensor_msgs/msg/CompressedImage': CompressedImage, 'sensor_msgs/msg/Ca
          'nav_msgs/msg/Odometry': Odometry}
 
 
-ROOT = Path(__file__).resolve().parents[1]
-SAMPLE = ROOT / 'bags' / 'ddad6_sample'  # the bundled bag: 6 cameras, 20 s, two full stops
-FRAMES = {n: f'cam_{n}' for n in ('front', 'front_left', 'front_right', 'back_left', 'back_right', 'back')}
-
-
 def _params(save_dir):
-    """The shipped ddad6 config with a tiny model and curriculum (from scratch: the shipped networks
-    are for 96x160)."""
-    tiny = ['model.height=64', 'model.width=96', 'model.encoder_channels=[8,8,8,8,8]',
-            'model.decoder_channels=[8,8,8,8,8]', 'model.scales=1', 'train.init_checkpoint=',
-            'node.input_qos=reliable', 'node.min_samples=25', 'node.publish_rate_hz=10.0',
-            f'node.save_dir={save_dir}', 'node.after_convergence=idle', 'train.checkpoint_every=0',
-            'train.stages.monodepth.steps=10', 'train.stages.rotation.steps=50',
-            'train.stages.extrinsics.steps=5', 'train.stages.end_to_end.steps=3']
-    return [Parameter(k, value=v) for k, v in node_parameters(str(ROOT / 'config' / 'ddad6.yaml'), tiny)]
-
-
-def _wait(cond, timeout):
-    deadline = time.monotonic() + timeout
-    while not cond() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    return cond()
+    """A tiny curriculum, played reliably."""
+    return node_params(['node.input_qos=reliable', 'node.min_samples=25', 'node.publish_rate_hz=10.0',
+                        f'node.save_dir={save_dir}', 'node.after_convergence=idle',
+                        'train.stages.monodepth.steps=10', 'train.stages.rotation.steps=50',
+                        'train.stages.extrinsics.steps=5', 'train.stages.end_to_end.steps=3'])
 
 
 def test_node_end_to_end(tmp_path):
@@ -68,9 +52,10 @@ def test_node_end_to_end(tmp_path):
 
     def on_diag(msg: DiagnosticArray) -> None:
         for s in msg.status:
-            if s.name.endswith('trainer'):
+            values = {kv.key: kv.value for kv in s.values}
+            if s.name.endswith('trainer') and 'speed_mps' in values:  # (not while waiting for /tf_static)
                 level = s.level[0] if isinstance(s.level, bytes) else s.level
-                speed = float(next(kv.value for kv in s.values if kv.key == 'speed_mps'))
+                speed = float(values['speed_mps'])
                 if playing[0]:
                     diag_log.append((bag_time[0], level, s.message, speed))
                 else:
@@ -85,9 +70,14 @@ def test_node_end_to_end(tmp_path):
     try:
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         with open_bag(SAMPLE) as reader:
+            # the rig's mounting, latched as robot_state_publisher would: the node's prior and lever arms
+            tf_pub = player.create_publisher(TFMessage, '/tf_static', LATCHED)
+            tf_conns = [c for c in reader.connections if c.topic == '/tf_static']
+            for _conn, _, raw in reader.messages(connections=tf_conns):
+                tf_pub.publish(deserialize_message(bytes(raw), TFMessage))
             conns = [c for c in reader.connections if c.msgtype in TYPES]
             pubs = {c.topic: player.create_publisher(TYPES[c.msgtype], c.topic, reliable) for c in conns}
-            assert _wait(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 20)
+            assert wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 20)
             traj = np.loadtxt(SAMPLE / 'trajectory.csv', delimiter=',')
             frame_t, frame_v = (traj[:, 0] - traj[0, 0]) * 1e-9 + 0.2, traj[:, 4]
             pause_at = frame_t[np.argmin(np.where(frame_t > 2.0, frame_v, np.inf))]  # middle of the stop
@@ -109,7 +99,10 @@ def test_node_end_to_end(tmp_path):
                 sent[conn.msgtype] += 1
         time.sleep(0.3)
         playing[0] = False
-        assert _wait(lambda: node.trainer.finished, 240), f'curriculum did not finish: {node.pipeline.stats.as_dict()}'
+        assert wait_for(lambda: node.trainer is not None and node.trainer.finished, 240), (
+            f'curriculum did not finish: {node.pipeline.stats.as_dict() if node.pipeline else node.awaiting}')
+        assert all(src.startswith('/tf_static') for src in node.rig_prior.sources.values()), node.rig_prior.sources
+        assert 'its /tf_static position' in node.rig_prior.lever_note
         time.sleep(0.5)
 
         # the stop was reported as WARN while the vehicle stood, driving again as OK; judged on the
@@ -125,10 +118,11 @@ def test_node_end_to_end(tmp_path):
         # a reliable replay loses (next to) nothing: the executor keeps up while the trainer thread runs.
         # Starved by the GIL (Python's 5 ms switch interval) it lost 10-60 %; 1 % leaves room for one
         # stall of a loaded CI machine, which a KEEP_LAST(50) queue cannot absorb at 50 Hz odometry
-        received = sum(stats['images'].values()) + stats['dropped'].get('no_camera_info', 0)
+        # (messages before /tf_static had mounted the rig are counted apart: they make no samples)
+        received = sum(stats['images'].values()) + stats['dropped'].get('no_camera_info', 0) + node.awaiting['images']
         assert received >= 0.99 * sent['sensor_msgs/msg/CompressedImage'], (sent, stats)
-        assert stats['velocities'] >= 0.99 * sent['nav_msgs/msg/Odometry'], (sent, stats)
-        assert _wait(lambda: DiagnosticStatus.STALE[0] in stale_log, 10)  # inputs stopped -> STALE
+        assert stats['velocities'] + node.awaiting['velocities'] >= 0.99 * sent['nav_msgs/msg/Odometry'], (sent, stats)
+        assert wait_for(lambda: DiagnosticStatus.STALE[0] in stale_log, 10)  # inputs stopped -> STALE
 
         # a late subscriber still gets the latched extrinsics, frame ids and direction right
         got: list[TransformStamped] = []

@@ -127,7 +127,8 @@ def bench_load(config: str, overrides: list[str], spec_overrides: dict) -> dict:
     cfg = load_config(config, overrides)
     spec = LoadSpec(cameras=[(c.name, c.image_topic, c.info_topic) for c in cfg.cameras],
                     odom_topic=cfg.odometry_topic, **spec_overrides)
-    params = [Parameter(k, value=v) for k, v in node_parameters(config, overrides + ['node.after_convergence=refine'])]
+    extra = ['node.after_convergence=refine', 'node.tf_wait_s=0.0']  # the synthetic stream has no /tf_static
+    params = [Parameter(k, value=v) for k, v in node_parameters(config, overrides + extra)]
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = CalibratorNode(context=ctx, parameter_overrides=params)

@@ -18,13 +18,13 @@ from ..config import apply_overrides
 
 def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, timeout_s: float = 1800.0,
                out_dir: str = 'out/bench_node', use_prior: bool = True) -> dict:
-    """With ``use_prior`` the node starts from the bag's /tf_static, written to a calibration file
-    (``ingest.prior_file``), as `sesc calibrate` does from the bag itself."""
+    """With ``use_prior`` the bag's /tf_static is published latched first (as robot_state_publisher
+    would) and the node starts from it, as `sesc calibrate` does from the bag itself."""
     import rclpy
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
@@ -33,21 +33,14 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
     from ..ingest.bag_source import open_bag, resolve_cameras
     from ..outputs.evaluation import extrinsic_errors, format_table, mean_errors
     from ..outputs.groundtruth import read_ground_truth
-    from ..outputs.results import write_calibration_file
     from ..ros.executor import spin_in_thread, stop_spinning
     from ..ros.node import CalibratorNode
 
     cfg = load_config(config, overrides)
     extra = [f'node.save_dir={out_dir}', 'node.input_qos=reliable', 'node.after_convergence=idle']
-    prior_note = 'no prior'
-    if use_prior:
-        with open_bag(bag) as reader:
-            cams = resolve_cameras(reader, cfg)
-        if cams.prior_extrinsics():
-            prior = write_calibration_file(Path(out_dir) / 'prior' / 'calibration.yaml', cams.prior_extrinsics(),
-                                           cams.cameras, cams.reference)
-            extra.append(f'ingest.prior_file={prior}')
-            prior_note = 'prior: the bag\'s /tf_static'
+    prior_note = 'prior: the bag\'s /tf_static, published latched' if use_prior else 'no prior'
+    if not use_prior:
+        extra.append('ingest.use_prior=false')
     params = [Parameter(k, value=v) for k, v in node_parameters(config, overrides + extra)]
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -66,6 +59,13 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
                      'geometry_msgs/msg/TwistStamped': TwistStamped}
             types = {c.msgtype: known[c.msgtype] for c in conns}
             pubs = {c.topic: player.create_publisher(types[c.msgtype], c.topic, qos) for c in conns}
+            tf_conns = [c for c in reader.connections if c.topic == cfg.tf_topic]
+            if use_prior and tf_conns:
+                from tf2_msgs.msg import TFMessage
+                tf_pub = player.create_publisher(TFMessage, cfg.tf_topic, QoSProfile(
+                    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+                for _conn, _, data in reader.messages(connections=tf_conns):
+                    tf_pub.publish(deserialize_message(bytes(data), TFMessage))
             deadline = time.monotonic() + 30
             while not all(p.get_subscription_count() for p in pubs.values()) and time.monotonic() < deadline:
                 time.sleep(0.05)

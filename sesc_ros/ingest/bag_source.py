@@ -19,11 +19,13 @@ from .decode import (
     Intrinsics,
     decode_camera_info,
     decode_velocity,
+    odometry_frame,
     stamp_ns,
 )
 from .errors import BagError
-from .pipeline import OWN_DISTANCE, VEHICLE_DISTANCE, IngestPipeline, IngestStats, configured_levers
-from .tf_tree import Edges, add_transforms, frame_in_root
+from .pipeline import IngestPipeline, IngestStats
+from .rig_prior import choose_levers
+from .tf_tree import Edges, Mounting, add_transforms, camera_mounting
 
 IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
 INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
@@ -84,8 +86,7 @@ class BagCameras:
     def prior_extrinsics(self) -> dict[str, np.ndarray] | None:
         if len(self.T_base_cam) != len(self.cameras):
             return None
-        T_ref = self.T_base_cam[self.reference]
-        return {n: np.linalg.inv(T) @ T_ref for n, T in self.T_base_cam.items()}
+        return Mounting(self.T_base_cam, self.base_frame).extrinsics(self.reference)
 
 
 def _first_message(reader: BagReader, topic: str):
@@ -121,15 +122,8 @@ def resolve_cameras(reader: BagReader, cfg: Config) -> BagCameras:
         raise BagError(f'odometry_topic: {cfg.odometry_topic!r} is not in the bag; the bag holds:\n'
                        + describe_topics(reader))
     edges = read_tf_static(reader, cfg.tf_topic) if cfg.ingest.use_prior else {}
-    T_base: dict[str, np.ndarray] = {}
-    roots = set()
-    for c in cams:
-        found = frame_in_root(edges, c.frame_id)
-        if found:
-            roots.add(found[0])
-            T_base[c.name] = found[1]
-    if len(roots) > 1:
-        T_base = {}  # cameras in disconnected trees: no usable relative prior
+    mounting = camera_mounting(edges, {c.name: c.frame_id for c in cams})
+    T_base = mounting.T_root_cam
     for c in cams:  # facing from the prior when it is known and not configured
         if c.name in T_base and not c.backward:
             c.backward = bool(T_base[c.name][0, 2] < 0.0)
@@ -138,32 +132,8 @@ def resolve_cameras(reader: BagReader, cfg: Config) -> BagCameras:
         raise BagError(f'reference: {reference!r} is not one of {[c.name for c in cams]}')
     if not any(c.neighbors for c in cams):
         _auto_neighbors(reader, cams, T_base)
-    root = roots.pop() if len(roots) == 1 else ''
-    levers, note = _odometry_levers(reader, cfg, edges, T_base if len(T_base) == len(cams) else {}, root)
-    return BagCameras(cams, reference, T_base, root, levers=levers, lever_note=note)
-
-
-def _odometry_levers(reader: BagReader, cfg: Config, edges: dict[str, tuple[str, np.ndarray]],
-                     T_base: dict[str, np.ndarray], root: str) -> tuple[dict[str, np.ndarray], str]:
-    """Each camera's position in the frame the odometry's twist is given in (Odometry: its child
-    frame; TwistStamped: its header frame), when /tf_static connects them; else none."""
-    if not cfg.ingest.lever_arm:
-        return {}, VEHICLE_DISTANCE + ' (ingest.lever_arm is false)'
-    configured = configured_levers(cfg)
-    if configured:
-        return configured, OWN_DISTANCE + ' (cameras.<name>.position)'
-    if not T_base:
-        return {}, VEHICLE_DISTANCE + ' (no /tf_static mounting of every camera)'
-    first = _first_message(reader, cfg.odometry_topic)
-    frame = getattr(first, 'child_frame_id', '') or getattr(getattr(first, 'header', None), 'frame_id', '')
-    if not frame:
-        return {}, VEHICLE_DISTANCE + ' (the odometry names no frame)'
-    found = (root, np.eye(4)) if frame == root else frame_in_root(edges, frame)
-    if found is None or found[0] != root:
-        return {}, VEHICLE_DISTANCE + f' (odometry frame {frame!r} is not in the cameras\' /tf_static tree)'
-    T_odom_root = np.linalg.inv(found[1])
-    levers = {n: (T_odom_root @ T)[:3, 3] for n, T in T_base.items()}
-    return levers, OWN_DISTANCE + f' (its /tf_static position in {frame!r})'
+    levers, note = choose_levers(cfg, edges, mounting, odometry_frame(_first_message(reader, cfg.odometry_topic)))
+    return BagCameras(cams, reference, T_base, mounting.root, levers=levers, lever_note=note)
 
 
 def _most_forward(cams: list[CameraConfig], T_base: dict[str, np.ndarray]) -> str:

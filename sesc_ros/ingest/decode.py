@@ -167,3 +167,11 @@ def decode_velocity(msg, msgtype: str) -> tuple[float, float, tuple[float, float
     if abs(v) > MAX_SPEED or max(abs(w), *map(abs, tilt)) > MAX_RATE:
         raise DecodeError(f'implausible velocity ({v} m/s, {w} rad/s)', reason='bad_velocity')
     return v, w, tilt
+
+
+def odometry_frame(msg) -> str:
+    """The frame an odometry message's twist is given in (Odometry: its child frame; TwistStamped:
+    its header frame); '' when it names none."""
+    if msg is None:
+        return ''
+    return getattr(msg, 'child_frame_id', '') or getattr(getattr(msg, 'header', None), 'frame_id', '')

@@ -15,8 +15,27 @@ def _status(node, level, task: str, message: str, values: dict) -> DiagnosticSta
                             hardware_id='sesc_ros',
                             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
+
+def waiting_diagnostics(node) -> DiagnosticArray:
+    """Before the rig's start is known: what the node waits for, and how long it still waits."""
+    left = max(0.0, node.cfg.node.tf_wait_s - (time.monotonic() - node._started_at))
+    values = {'tf_frames_known': len(node.tf_edges), 'odometry_frame': node.odom_frame or '(none yet)',
+              'seconds_left': f'{left:.1f}', **{f'waiting.{k}': v for k, v in node.awaiting.items()}}
+    level = DiagnosticStatus.OK
+    if node.start_error:
+        level, msg = DiagnosticStatus.ERROR, f'the trainer did not start: {node.start_error}'
+    elif node.pipeline is not None:
+        msg = 'building the networks; samples are buffered'
+    else:
+        msg = (f'waiting for {node.cfg.tf_topic} to mount every camera ({left:.1f} s left, then the default '
+               f'start); inputs are not used until then')
+    return DiagnosticArray(status=[_status(node, level, 'trainer', msg, values)])
+
+
 def trainer_diagnostics(node, snap) -> DiagnosticArray:
     """One status for the trainer and one per camera (the array's header stamp is the caller's)."""
+    if snap is None:
+        return waiting_diagnostics(node)
     now = time.monotonic()
     stale_s = node.cfg.node.stale_after_s
     stats = node.pipeline.stats.as_dict()
@@ -60,6 +79,7 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
         pose = np.linalg.inv(snap.extrinsics[name])
         cam_values = {'images': stats['images'].get(name, 0), 'last_image_age_s': f'{age:.2f}',
                       'frame_id': node.frame[name], 'parent_frame_id': node.frame[node.reference],
+                      'prior_source': node.rig_prior.sources.get(name, ''),
                       'xyz_m': ' '.join(f'{v:.4f}' for v in pose[:3, 3]),
                       'rpy_deg': ' '.join(f'{np.degrees(v):.3f}' for v in rpy_from_matrix(pose[:3, :3])),
                       'rotation_spread_deg': f'{q.rot_spread_deg.get(name, 0.0):.4f}',

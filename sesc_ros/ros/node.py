@@ -1,14 +1,18 @@
 """The `calibrator` rclpy node: decode-and-enqueue callbacks, a background trainer, a publish timer.
 
 Callbacks only decode and enqueue into the shared ingest pipeline; a background thread runs the
-curriculum; a timer publishes the latest snapshot on /sesc/extrinsics and /diagnostics. The entry
-point (`ros2 run sesc_ros calibrator`) is in main.py, which answers --help without importing this.
+curriculum; a timer publishes the latest snapshot on /sesc/extrinsics (and /tf_static when asked)
+and /diagnostics. The rig's start comes from a prior file, the parameters and the latched
+/tf_static tree (robot_state_publisher); training waits until it is known or ``node.tf_wait_s``
+says none will come. The entry point (`ros2 run sesc_ros calibrator`) is in main.py, which
+answers --help without importing this.
 """
 
 from __future__ import annotations
 
 import collections
 import sys
+import threading
 import time
 
 import numpy as np
@@ -20,9 +24,18 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
-from ..ingest.decode import DecodeError, ImagePreparer, decode_camera_info, decode_velocity, stamp_ns
-from ..ingest.pipeline import OWN_DISTANCE, VEHICLE_DISTANCE, IngestPipeline, configured_levers
+from ..ingest.decode import (
+    DecodeError,
+    ImagePreparer,
+    decode_camera_info,
+    decode_velocity,
+    odometry_frame,
+    stamp_ns,
+)
+from ..ingest.pipeline import IngestPipeline
+from ..ingest.rig_prior import RigPrior, choose_rig_prior, needs_tree, tree_complete
 from ..ingest.sample_buffer import SampleBuffer
+from ..ingest.tf_tree import Edges, add_transforms
 from ..method.trainer import Trainer
 from ..method.trainer_thread import TrainerThread
 from ..outputs.results import describe_prior, load_prior, write_results
@@ -48,24 +61,35 @@ class CalibratorNode(Node):
         self.names = [c.name for c in self.cfg.cameras]
         self.frame = {c.name: c.frame_id for c in self.cfg.cameras}
         self.reference = self.cfg.reference_name
-        self.buffer = SampleBuffer(int(self.cfg.ingest.max_buffer_mb * 1e6))
-        levers = configured_levers(self.cfg)
-        self.pipeline = IngestPipeline(self.names, self.reference, self.cfg.ingest, self.buffer.append,
-                                       levers=levers)
-        self.get_logger().info(OWN_DISTANCE + ' (cameras.<name>.position)' if levers else
-                               VEHICLE_DISTANCE + ' (set cameras.<name>.position for the lever arm)')
+        self.buffer = SampleBuffer(int(self.cfg.ingest.max_buffer_mb * 1e6), self.cfg.ingest.buffer_policy)
+        self.pipeline: IngestPipeline | None = None  # built once the rig's start (and lever arms) is known
         self.preparers: dict[str, ImagePreparer] = {}
         self.last_image: dict[str, float] = {}
         self.last_velocity: tuple[float, float] | None = None  # (speed, wall time)
         self.callback_seconds: collections.deque[float] = collections.deque(maxlen=100_000)  # image callbacks
-        self.prior = None
+        self.file_prior: dict[str, np.ndarray] | None = None
         if self.cfg.ingest.prior_file:
-            self.prior, missing = load_prior(self.cfg.ingest.prior_file, self.reference, self.names)
+            self.file_prior, missing = load_prior(self.cfg.ingest.prior_file, self.reference, self.names)
             self.get_logger().info(describe_prior(self.cfg.ingest.prior_file, missing))
-        self._start_trainer()
-        if self.cfg.node.load_on_start:
-            self.trainer.load_checkpoint(self.cfg.node.load_on_start)
-            self.get_logger().info(f'resumed from {self.cfg.node.load_on_start} at step {self.trainer.global_step}')
+        self.rig_prior: RigPrior | None = None
+        self.prior: dict[str, np.ndarray] | None = None
+        self.trainer: Trainer | None = None
+        self.thread: TrainerThread | None = None
+        self.tf_edges: Edges = {}
+        self.odom_frame = ''
+        self.awaiting = collections.Counter()  # messages that arrived before the rig's start was known
+        self._started_at = time.monotonic()
+        self.start_error = ''
+        self.sub_tf = None
+        if needs_tree(self.cfg, self.names, self.file_prior) and self.cfg.node.tf_wait_s > 0:
+            if TFMessage is None:
+                self.get_logger().warn(f'tf2_msgs is not installed: no prior or lever arms from {self.cfg.tf_topic}')
+            else:  # latched by every static broadcaster: depth for many of them
+                self.sub_tf = self.create_subscription(TFMessage, self.cfg.tf_topic, self._on_tf, QoSProfile(
+                    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+                self.get_logger().info(f'waiting up to {self.cfg.node.tf_wait_s:.1f} s for the rig on '
+                                       f'{self.cfg.tf_topic}')
+        self._maybe_settle(background=False)
         qos_in = qos_profile_sensor_data if self.cfg.node.input_qos == 'sensor_data' else QoSProfile(
             depth=50, reliability=ReliabilityPolicy.RELIABLE)  # deep enough for a bag replayed reliably
         for cam in self.cfg.cameras:
@@ -96,23 +120,71 @@ class CalibratorNode(Node):
         self._published: np.ndarray | None = None
         self._last_publish = 0.0
         self.timer = self.create_timer(1.0 / self.cfg.node.publish_rate_hz, self._on_timer)
+
+    # ---- the rig's start, then the trainer --------------------------------------------------
+    def _maybe_settle(self, background: bool = True) -> None:
+        """Fix the rig's start once the tree has what it can give (or the wait is over): the
+        pipeline's lever arms and the trainer's prior are set once, before any sample is made.
+        ``background``: build the trainer on a thread (from a callback, never block the executor)."""
+        if self.pipeline is not None:
+            return
+        waited = time.monotonic() - self._started_at
+        if self.sub_tf is not None and waited < self.cfg.node.tf_wait_s and not tree_complete(
+                self.cfg, self.tf_edges, self.odom_frame):
+            return
+        if self.sub_tf is not None:
+            self.destroy_subscription(self.sub_tf)  # the tree is read once: our own /tf_static never loops back
+            self.sub_tf = None
+        self.rig_prior = choose_rig_prior(self.cfg, self.names, self.tf_edges, self.odom_frame, self.file_prior,
+                                          self.cfg.ingest.prior_file)
+        self.prior = self.rig_prior.trainer_prior
+        for line in self.rig_prior.describe():
+            self.get_logger().info(line)
+        pipeline = IngestPipeline(self.names, self.reference, self.cfg.ingest, self.buffer.append,
+                                  levers=self.rig_prior.levers or None)
+        for name, prep in self.preparers.items():
+            pipeline.set_intrinsics(name, prep.K)
+        self.pipeline = pipeline  # samples are buffered from here on
+        if background:  # building the networks takes about a second; the executor must keep draining DDS
+            threading.Thread(target=self._first_start, name='sesc-trainer-start', daemon=True).start()
+        else:  # in __init__: a bad checkpoint is the constructor's error, as any bad parameter
+            self._first_start(raise_errors=True)
+
+    def _first_start(self, raise_errors: bool = False) -> None:
+        try:
+            self._start_trainer(self.cfg.node.load_on_start)
+        except Exception as exc:  # e.g. a checkpoint of another rig: say so on /diagnostics and the log
+            if raise_errors:
+                raise
+            self.start_error = f'{type(exc).__name__}: {exc}'
+            self.get_logger().error(f'the trainer did not start: {self.start_error}')
+            return
         self.get_logger().info(f'calibrating {len(self.names)} cameras (reference {self.reference}) on '
                                f'{self.trainer.device}; extrinsics on /sesc/extrinsics')
 
+    def _on_tf(self, msg) -> None:
+        add_transforms(self.tf_edges, msg.transforms)
+        self._maybe_settle()
+
     # ---- trainer lifecycle ------------------------------------------------------------------
-    def _start_trainer(self) -> None:
+    def _start_trainer(self, checkpoint: str = '') -> None:
         # one core stays with the callbacks (decode + enqueue) when train.threads is auto
-        self.trainer = Trainer(self.cfg, self.names, self.buffer, prior=self.prior,
-                               checkpoint_dir=self.cfg.node.save_dir, reserve_cores=1)
+        trainer = Trainer(self.cfg, self.names, self.buffer, prior=self.prior,
+                          checkpoint_dir=self.cfg.node.save_dir, reserve_cores=1)
+        if checkpoint:
+            trainer.load_checkpoint(checkpoint)
+            self.get_logger().info(f'resumed from {checkpoint} at step {trainer.global_step}')
         refine = self.cfg.train.stages.get('end_to_end')
         steps = 0
         if self.cfg.node.after_convergence == 'refine':
             steps = refine.steps if refine and refine.steps else 300
-        self.thread = TrainerThread(self.trainer, min_samples=self.cfg.node.min_samples, refine_steps=steps)
-        self.thread.start()
+        thread = TrainerThread(trainer, min_samples=self.cfg.node.min_samples, refine_steps=steps)
+        thread.start()
+        self.thread, self.trainer = thread, trainer  # the trainer last: callers test it for "started"
 
     def shutdown(self) -> None:
-        self.thread.stop()
+        if self.thread is not None:
+            self.thread.stop()
 
     # ---- callbacks: decode and enqueue only -------------------------------------------------
     def _on_info(self, name: str, msg) -> None:
@@ -124,11 +196,15 @@ class CalibratorNode(Node):
             self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
             return
         self.preparers[name] = ImagePreparer(intr, self.cfg.model.width, self.cfg.model.height)
-        self.pipeline.set_intrinsics(name, self.preparers[name].K)
+        if self.pipeline is not None:
+            self.pipeline.set_intrinsics(name, self.preparers[name].K)
 
     def _on_image(self, name: str, msg, compressed: bool) -> None:
         t0 = time.monotonic()
         self.last_image[name] = t0
+        if self.pipeline is None:
+            self.awaiting['images'] += 1
+            return
         prep = self.preparers.get(name)
         if prep is None:
             self.pipeline.drop('no_camera_info')
@@ -141,6 +217,11 @@ class CalibratorNode(Node):
         self.callback_seconds.append(time.monotonic() - t0)
 
     def _on_velocity(self, msg) -> None:
+        if self.pipeline is None:
+            self.odom_frame = self.odom_frame or odometry_frame(msg)
+            self.awaiting['velocities'] += 1
+            self._maybe_settle()
+            return
         try:
             v, w, tilt = decode_velocity(msg, self.cfg.odometry_type)
         except DecodeError as exc:
@@ -168,6 +249,10 @@ class CalibratorNode(Node):
         return out
 
     def _on_timer(self) -> None:
+        self._maybe_settle()
+        if self.trainer is None:
+            self.pub_diag.publish(self._diagnostics(None))
+            return
         snap = self.trainer.snapshot()
         stacked = np.stack([snap.extrinsics[n] for n in self.names])
         now = time.monotonic()
@@ -188,6 +273,9 @@ class CalibratorNode(Node):
 
     # ---- services ---------------------------------------------------------------------------
     def _on_save(self, request, response):
+        if self.trainer is None:
+            response.success, response.message = False, f'waiting for the rig on {self.cfg.tf_topic}; nothing to save'
+            return response
         try:
             snap = self.trainer.snapshot()
             data = {'source': 'live', 'ingest': self.pipeline.stats.as_dict(), 'samples_buffered': len(self.buffer),
@@ -203,6 +291,9 @@ class CalibratorNode(Node):
         return response
 
     def _on_reset(self, request, response):
+        if self.trainer is None:
+            response.success, response.message = False, f'waiting for the rig on {self.cfg.tf_topic}; not started'
+            return response
         self.thread.stop()
         self._start_trainer()
         response.success, response.message = True, 'calibration restarted (buffered samples kept)'
