@@ -19,6 +19,7 @@ from .method.step_guard import TrainingDivergedError
 from .method.trainer import Snapshot, Trainer
 from .outputs.evaluation import extrinsic_errors, format_table, mean_errors
 from .outputs.groundtruth import GroundTruth, GroundTruthCamera, read_ground_truth
+from .outputs.overlay import write_overlays
 from .outputs.plots import plot_time_to_accuracy
 from .outputs.results import describe_prior, load_prior, write_results
 from .progress import progress_bar
@@ -169,6 +170,7 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
         print(f'resumed from {ckpt} at step {trainer.global_step} (stage {trainer.snapshot().stage})',
               file=sys.stderr)
     total = sum(s.settings.steps for s in trainer.stages)
+    start_extrinsics = trainer.snapshot().extrinsics  # for overlay_before.png
     if gt is not None:
         print(format_table(extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), ing.cfg.reference_name),
                            'start (prior)' if prior else 'start (zero / backward init)'), file=sys.stderr)
@@ -220,6 +222,8 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
     report = write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt,
                            trainer.log_rows(), [s.name for s in trainer.stages], ing.cams.camera_info,
                            sequence_names=[str(b) for b in bags])
+    write_overlays(out_dir, trainer.model, samples[len(samples) // 2], start_extrinsics, snap.extrinsics,
+                   ing.cfg.cameras, trainer.device)
     if curve:
         plot_time_to_accuracy(out_dir / 'time_to_accuracy.png', {'sesc calibrate': {'curve': curve}},
                               f'{bags[0].name}: error against training time ({torch.get_num_threads()} threads)')

@@ -180,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--out', required=True, help='output bag folder (rosbag2); ground_truth.yaml goes inside')
     sim.add_argument('--seconds', type=float, default=20.0)
     sim.add_argument('--rate', type=float, default=10.0, help='camera rate in Hz')
-    sim.add_argument('--trajectory', default='urban', help='urban, highway, stops or reverse')
+    sim.add_argument('--trajectory', default='urban', help='urban, highway, stops, reverse or turns_early')
     sim.add_argument('--seed', type=int, default=0)
     sim.add_argument('--width', type=int, default=None)
     sim.add_argument('--height', type=int, default=None)

@@ -122,6 +122,7 @@ class NodeConfig:
 
     publish_rate_hz: float = 1.0           # /sesc/extrinsics and /diagnostics timer
     publish_tf_static: bool = False        # also publish the rig on /tf_static (off: never fights a URDF)
+    overlay_rate_hz: float = 0.5           # /sesc/overlay (only while someone subscribes; 0: never)
     input_qos: str = 'sensor_data'         # sensor_data (best effort) | reliable (e.g. for bags replayed reliably)
     stale_after_s: float = 2.0             # diagnostics go STALE when a camera is silent this long
     min_samples: int = 20                  # samples buffered before the trainer starts

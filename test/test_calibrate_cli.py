@@ -5,6 +5,7 @@ import json
 import shutil
 from pathlib import Path
 
+import cv2
 import pytest
 import yaml
 
@@ -42,6 +43,8 @@ def test_two_drives_give_a_shared_rig_and_one_residual_each(drives, tmp_path, ca
     assert reference == 'left' and set(E) == {'left', 'right'}
     report = json.loads((out / 'report.json').read_text())
     assert 'mean_translation_m' in report['errors_vs_ground_truth']
+    for name in ('overlay_before.png', 'overlay_after.png'):  # one stereo pair: one row, 2x the training size
+        assert cv2.imread(str(out / name)).shape == (128, 128, 3)
     printed = capsys.readouterr().out
     assert 'sequence 0' in printed and 'sequence 1' in printed  # each drive against its own ground truth
     assert main(['evaluate', str(out), str(drives[0] / 'ground_truth.yaml')]) == 0

@@ -38,6 +38,7 @@ from ..ingest.sample_buffer import SampleBuffer
 from ..ingest.tf_tree import Edges, add_transforms
 from ..method.trainer import Trainer
 from ..method.trainer_thread import TrainerThread
+from ..outputs.overlay import overlay_pairs, render_overlay
 from ..outputs.results import describe_prior, load_prior, write_results
 from ..transforms import quaternion_from_matrix
 from .diagnostics import trainer_diagnostics
@@ -115,6 +116,13 @@ class CalibratorNode(Node):
             else:
                 self.pub_tf = self.create_publisher(TFMessage, '/tf_static', QoSProfile(
                     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        # the calibration as a picture (outputs/overlay.py): rendered on the trainer thread between two
+        # steps, and only while someone subscribes
+        self.pub_overlay = self.create_publisher(Image, '/sesc/overlay', 1)
+        self.overlay_pairs = overlay_pairs(self.names, {c.name: list(c.neighbors) for c in self.cfg.cameras})
+        self._overlay_job = None
+        self._last_overlay = -float('inf')
+        self.overlays_published = 0
         self.create_service(Trigger, '~/save', self._on_save)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._published: np.ndarray | None = None
@@ -265,6 +273,34 @@ class CalibratorNode(Node):
                 self.pub_tf.publish(TFMessage(transforms=tfs))
             self._published, self._last_publish = stacked, now
         self.pub_diag.publish(self._diagnostics(snap))
+        self._overlay(now)
+
+    def _overlay(self, now: float) -> None:
+        """Publish a finished overlay, and ask the trainer thread for the next one when it is due."""
+        job = self._overlay_job
+        if job is not None:
+            if not job.done():
+                return
+            self._overlay_job = None
+            try:
+                rgb = job.result()
+            except Exception as exc:  # a picture is never worth stopping the node for; say why it is missing
+                self.get_logger().warn(f'/sesc/overlay: {type(exc).__name__}: {exc}', throttle_duration_sec=30.0)
+            else:
+                msg = Image(height=rgb.shape[0], width=rgb.shape[1], encoding='rgb8', step=3 * rgb.shape[1],
+                            data=rgb.tobytes())
+                msg.header.stamp = self.get_clock().now().to_msg()
+                msg.header.frame_id = self.frame[self.reference]
+                self.pub_overlay.publish(msg)
+                self.overlays_published += 1
+        rate = self.cfg.node.overlay_rate_hz
+        if (rate <= 0 or not self.overlay_pairs or not len(self.buffer)
+                or now - self._last_overlay < 1.0 / rate or self.pub_overlay.get_subscription_count() == 0):
+            return
+        trainer, sample = self.trainer, self.buffer[-1]  # the latest sample: what the rig sees now
+        self._last_overlay = now
+        self._overlay_job = self.thread.call(lambda: render_overlay(
+            trainer.model, sample, trainer.snapshot().extrinsics, self.names, self.overlay_pairs, trainer.device))
 
     def _diagnostics(self, snap) -> DiagnosticArray:
         out = trainer_diagnostics(self, snap)

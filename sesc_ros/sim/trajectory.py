@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-KINDS = ('urban', 'highway', 'stops', 'reverse')
+KINDS = ('urban', 'highway', 'stops', 'reverse', 'turns_early')
 _INTEGRATION_HZ = 1000.0
 
 
@@ -68,7 +68,8 @@ def _curvature_profile(t: np.ndarray, rng: np.random.Generator, kappa_max: float
 def make_trajectory(kind: str = 'urban', seconds: float = 20.0, seed: int = 0,
                     start_speed: float | None = None) -> Trajectory:
     """A drive of ``kind``: urban (curvy, 6-12 m/s), highway (straight, ~25 m/s),
-    stops (urban with full stops), reverse (urban with a reversing segment)."""
+    stops (urban with full stops), reverse (urban with a reversing segment), turns_early (urban
+    turns for the first quarter, then straight at the same speeds: what a FIFO buffer forgets)."""
     if kind not in KINDS:
         raise ValueError(f'trajectory: unknown kind {kind!r} (known: {", ".join(KINDS)})')
     if not seconds > 0:
@@ -97,6 +98,8 @@ def make_trajectory(kind: str = 'urban', seconds: float = 20.0, seed: int = 0,
         profile = _smooth(profile, 1.5)
         speed = speed * profile
         kappa = np.where(profile < 0.5, 0.0, kappa)
+    if kind == 'turns_early':
+        kappa = kappa * _smooth((t < 0.25 * seconds).astype(float), 1.0)
     if start_speed is not None:
         speed = speed - speed[0] + start_speed
     yaw_rate = speed * kappa
