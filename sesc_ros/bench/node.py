@@ -92,6 +92,8 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
             'callback_ms_p99': round(float(np.percentile(lat, 99)), 2),
             'images_received': sum(stats['images'].values()), 'samples': stats['samples'], 'dropped': stats['dropped'],
             'buffer_evicted': node.buffer.evicted, 'buffer_mb': round(node.buffer.nbytes / 1e6, 1),
+            'buffer_policy': node.buffer.policy, 'buffer_samples': len(node.buffer),
+            'buffer_turning_fraction': round(turning_fraction(node.buffer), 3),
             'max_rss_mb': round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
             'trainer_steps_during_play': steps_at_end_of_play, 'trainer_steps': snap.global_step,
             'seconds_to_finish': round(time.monotonic() - t_start, 1), 'trainer_error': node.thread.error,
@@ -103,6 +105,14 @@ def bench_node(bag: str, config: str, overrides: list[str], rate: float = 1.0, t
     finally:
         stop_spinning(node, executor, ctx, spin_thread)
         assert not [t for t in threading.enumerate() if t.name == 'sesc-trainer']
+
+
+def turning_fraction(buffer) -> float:
+    """Share of the held samples taken while turning (|yaw rate| above the straight bin's edge)."""
+    from ..ingest.sample_buffer import YAW_EDGES
+
+    n = len(buffer)
+    return sum(abs(buffer[i].yaw_rate) > YAW_EDGES[2] for i in range(n)) / max(n, 1)
 
 
 def node_parameters(config: str, overrides: list[str]) -> list[tuple[str, object]]:
