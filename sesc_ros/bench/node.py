@@ -117,8 +117,16 @@ def turning_fraction(buffer) -> float:
 
 def node_parameters(config: str, overrides: list[str]) -> list[tuple[str, object]]:
     """(name, value) ROS parameters of a `calibrator: ros__parameters:` file with ``--set`` overrides."""
+    from ..ros.parameters import float_fields
+
     raw = yaml.safe_load(Path(config).read_text())['calibrator']['ros__parameters']
-    return list(_flatten(apply_overrides(raw, overrides)).items())
+    floats = float_fields()
+    out = []
+    for k, v in _flatten(apply_overrides(raw, overrides)).items():
+        parts = k.split('.')
+        pattern = '.'.join(['cameras', '*', *parts[2:]]) if parts[0] == 'cameras' and len(parts) > 2 else k
+        out.append((k, float(v) if pattern in floats and isinstance(v, int) and not isinstance(v, bool) else v))
+    return out
 
 
 def _flatten(d: dict, prefix: str = '') -> dict:

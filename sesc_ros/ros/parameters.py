@@ -52,6 +52,15 @@ def _declare(node: Node, name: str, tp: type, value: object, description: str) -
     return node.declare_parameter(name, value, desc).value
 
 
+def float_fields() -> set[str]:
+    """Dotted names of the float parameters, with ``*`` for a camera name (a YAML ``30`` is an int,
+    which rclpy refuses for a double parameter)."""
+    names = {n for n, tp, _ in _leaf_fields(Config, '') if tp is float}
+    names |= {n for stage in STAGE_NAMES for n, tp, _ in _leaf_fields(StageConfig, f'train.stages.{stage}.')
+              if tp is float}
+    return names | {n for n, tp, _ in _leaf_fields(CameraConfig, 'cameras.*.') if tp is float}
+
+
 def declare_config(node: Node) -> Config:
     """Declare every parameter (defaults from Config) and build the Config from their values."""
     data: dict = {}
