@@ -279,3 +279,45 @@ def test_bag_cameras_get_their_own_distance_from_tf_static(tmp_path):
                 err.append(np.abs(s.dist[i] - np.linalg.norm(np.diff(xy, axis=0), axis=1)))
         errors[lever_arm] = np.concatenate(err)
     assert errors[True].max() < 1e-3 and errors[False].max() > 1e-2  # 0.1 mm vs 35 mm (seed 3)
+
+
+def _trapezoid_reference(t, f, a, b):
+    """The definition: trapezoids over [lo, the samples strictly inside, hi], values interpolated
+    at the ends and held beyond the samples (one interval, one channel, plain numpy)."""
+    lo, hi = min(a, b), max(a, b)
+    ts = np.concatenate([[lo], t[(t > lo) & (t < hi)], [hi]]).astype(float)
+    return float(np.trapezoid(np.interp(ts, t, f), ts)) * 1e-9
+
+
+def test_velocity_integrals_of_many_intervals_match_the_trapezoid_definition():
+    """The vectorised integrals (all cameras' intervals in one pass) against the definition, with
+    intervals inside, across and beyond the samples, reversed, and through a reversal of v."""
+    from sesc_ros.ingest.pipeline import VelocityBuffer
+
+    rng = np.random.default_rng(0)
+    buf = VelocityBuffer()
+    t = np.sort(rng.choice(10**10, 400, replace=False)).astype(np.int64)
+    v, w = rng.normal(2.0, 3.0, t.size), rng.normal(0.0, 0.3, t.size)  # v changes sign often
+    for k in range(t.size):
+        buf.add(int(t[k]), float(v[k]), float(w[k]))
+    a = rng.integers(-10**9, 11 * 10**9, 64)
+    b = np.where(np.arange(64) % 3 == 0, a + rng.integers(0, 5 * 10**7, 64), rng.integers(-10**9, 11 * 10**9, 64))
+    ints = buf.integrals(a, b)
+    for p in range(64):
+        assert ints[p, 0] == pytest.approx(_abs_reference(t, v, a[p], b[p]), rel=1e-9, abs=1e-15)
+        assert ints[p, 1] == pytest.approx(_trapezoid_reference(t, v, a[p], b[p]), rel=1e-9, abs=1e-15)
+        assert ints[p, 4] == pytest.approx(_trapezoid_reference(t, w, a[p], b[p]), rel=1e-9, abs=1e-15)
+    levers = [np.array([0.0, 1.0, 0.0]) if p % 2 else None for p in range(64)]
+    dist, turn = buf.travel(a, b, levers)
+    assert turn == pytest.approx(np.abs(ints[:, 4]), rel=1e-12)
+    odd = np.arange(64) % 2 == 1
+    assert dist[~odd] == pytest.approx(ints[~odd, 0], rel=1e-12)
+    # a camera 1 m to the left: forward displacement minus the yaw turned (first order)
+    assert dist[odd] == pytest.approx(np.abs(ints[odd, 1] - ints[odd, 4]), rel=1e-9)
+
+
+def _abs_reference(t, v, a, b):
+    """|v| as the old code integrated it: the absolute value of the interpolated v at each point."""
+    lo, hi = min(a, b), max(a, b)
+    ts = np.concatenate([[lo], t[(t > lo) & (t < hi)], [hi]]).astype(float)
+    return float(np.trapezoid(np.abs(np.interp(ts, t, v)), ts)) * 1e-9

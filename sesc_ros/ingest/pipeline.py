@@ -94,29 +94,57 @@ class VelocityBuffer:
         only these keeps a call independent of the buffer's length (a live node holds up to max_len)."""
         return slice(max(bisect.bisect_right(self.t, lo) - 1, 0), min(bisect.bisect_left(self.t, hi) + 1, len(self.t)))
 
-    def _integrals(self, channels: tuple[list[float], ...], a: int, b: int, absolute: bool = False) -> np.ndarray:
-        """Trapezoid integrals of each channel (or of its magnitude) over [a, b], in value x seconds."""
-        lo, hi = min(a, b), max(a, b)
-        w = self._window(lo, hi)
+    def integrals(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(P, 5) integrals over each interval [a_p, b_p] (stamps, either order), in value x seconds,
+        of |v|, v, roll rate, pitch rate and yaw rate: the trapezoid rule over the odometry samples
+        with the values interpolated at the ends (held beyond the buffer's ends). One pass for all
+        intervals: the cumulative integral at the samples plus the partial segment at each end."""
+        lo, hi = np.minimum(a, b).astype(np.int64), np.maximum(a, b).astype(np.int64)
+        w = self._window(int(lo.min()), int(hi.max()))
         t = np.asarray(self.t[w], float)
-        ts = np.concatenate([[lo], t[(t > lo) & (t < hi)], [hi]])
-        vs = np.stack([np.interp(ts, t, values[w]) for values in channels])
-        return np.trapezoid(np.abs(vs) if absolute else vs, ts, axis=1) * 1e-9
+        v = np.asarray(self.v[w], float)
+        f = np.stack([np.abs(v), v, np.asarray(self.wx[w], float), np.asarray(self.wy[w], float),
+                      np.asarray(self.w[w], float)])                             # (5, M)
+        cum = np.zeros_like(f)
+        cum[:, 1:] = np.cumsum(0.5 * (f[:, 1:] + f[:, :-1]) * np.diff(t), axis=1)
 
-    def distance(self, a: int, b: int, lever: np.ndarray | None = None) -> float:
-        """Metres travelled between stamps a and b: |v| integrated, or, with ``lever`` (3,), by a point
-        mounted there in the odometry's frame (a camera): the vehicle's displacement plus the turn's
-        lever arm ``theta x lever``, to first order in the angle turned. Over a frame in which the
-        vehicle turns 1 deg, a camera 0.85 m to its side travels 1.5 cm more or less than it does."""
-        if lever is None:
-            return float(self._integrals((self.v,), a, b, absolute=True)[0])
-        forward, *theta = self._integrals((self.v, self.wx, self.wy, self.w), a, b)
-        return float(np.linalg.norm(np.array([forward, 0.0, 0.0]) + np.cross(theta, lever)))
+        def at(x: np.ndarray) -> np.ndarray:  # (5, P) channel values at x; |v| of the interpolated v
+            fx = np.stack([np.interp(x, t, row) for row in f[1:]])
+            return np.concatenate([np.abs(fx[:1]), fx])
 
-    def turn(self, a: int, b: int) -> float:
-        """Radians turned between stamps a and b: |angular rates integrated| (small-angle: the rates
-        of one frame interval commute), roll and pitch included where the source gives them."""
-        return float(np.linalg.norm(self._integrals((self.wx, self.wy, self.w), a, b)))
+        lo_f, hi_f = lo.astype(float), hi.astype(float)
+        f_lo, f_hi = at(lo_f), at(hi_f)
+        first = np.searchsorted(t, lo_f, side='right')     # first sample strictly after lo
+        last = np.searchsorted(t, hi_f, side='left') - 1    # last sample strictly before hi
+        inside = first <= last
+        i0, i1 = np.clip(first, 0, len(t) - 1), np.clip(last, 0, len(t) - 1)
+        # lo -> first sample, the samples' own trapezoids, last sample -> hi (each end segment on
+        # its own: |v| is not linear across a sign change, so no segment is split and re-joined)
+        spans = (0.5 * (t[i0] - lo_f) * (f_lo + f[:, i0]) + (cum[:, i1] - cum[:, i0])
+                 + 0.5 * (hi_f - t[i1]) * (f[:, i1] + f_hi))
+        direct = 0.5 * (hi_f - lo_f) * (f_lo + f_hi)
+        return (np.where(inside, spans, direct) * 1e-9).T
+
+    def travel(self, a: np.ndarray, b: np.ndarray,
+               levers: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray]:
+        """(metres travelled, radians turned) over each interval [a_p, b_p].
+
+        Distance: |v| integrated, or, with a lever (3,) for the interval, the distance a point
+        mounted there in the odometry's frame (a camera) travels: the vehicle's displacement plus the
+        turn's lever arm ``theta x lever``, to first order in the angle turned. Over a frame in which
+        the vehicle turns 1 deg, a camera 0.85 m to its side travels 1.5 cm more or less than it does.
+        Turn: |angular rates integrated| (small-angle: the rates of one frame interval commute),
+        roll and pitch included where the source gives them."""
+        ints = self.integrals(a, b)
+        theta = ints[:, 2:5]
+        dist = ints[:, 0].copy()
+        has = np.array([lv is not None for lv in levers])
+        if has.any():
+            L = np.stack([lv if lv is not None else np.zeros(3) for lv in levers])
+            disp = np.cross(theta, L)
+            disp[:, 0] += ints[:, 1]
+            dist = np.where(has, np.linalg.norm(disp, axis=1), dist)
+        return dist, np.linalg.norm(theta, axis=1)
 
 
 # how the velocity scaling's distances were chosen, for the ingest report and the node's log
@@ -296,15 +324,16 @@ class IngestPipeline:
         if v < 0 and not self.cfg.allow_reverse:
             self.stats.dropped['reversing'] += 1
             return
-        def per_interval(integral: Callable[[int, int, int], float]) -> np.ndarray:
-            """(N, 2): camera i's [t-1, t] and [t, t+1], between its own stamps."""
-            return np.array([[integral(i, int(prev.stamps[i]), int(cur.stamps[i])),
-                              integral(i, int(cur.stamps[i]), int(nxt.stamps[i]))] for i in range(len(self.names))])
-
-        dist = per_interval(lambda i, a, b: self.velocity.distance(a, b, self.levers[i]))
-        turn = per_interval(lambda i, a, b: self.velocity.turn(a, b)) if self.velocity.gives_yaw_rate else None
-        images = np.stack([np.stack([prev.images[i], cur.images[i], nxt.images[i]])
-                           for i in range(len(self.names))])
+        # camera i's [t-1, t] and [t, t+1] between its own stamps: rows i and N + i
+        n = len(self.names)
+        a = np.concatenate([prev.stamps, cur.stamps])
+        b = np.concatenate([cur.stamps, nxt.stamps])
+        dist, turned = self.velocity.travel(a, b, self.levers * 2)
+        dist = dist.reshape(2, n).T
+        turn = turned.reshape(2, n).T if self.velocity.gives_yaw_rate else None
+        images = np.empty((n, 3, *cur.images[0].shape), np.uint8)  # one copy of each image, no temporaries
+        for i in range(n):
+            images[i, 0], images[i, 1], images[i, 2] = prev.images[i], cur.images[i], nxt.images[i]
         K = np.stack([self.K[n] for n in self.names])
         self.stats.samples += 1
         self.sink(Sample(images, K, dist, t0, v, w, turn=turn))

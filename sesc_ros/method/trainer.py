@@ -24,6 +24,7 @@ from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
 from .curriculum import Stage, build_curriculum
 from .depth_cache import FrozenDepthCache
+from .distributed import DistContext
 from .model import SescModel
 from .networks import select_device
 from .rig import LearnableRig
@@ -40,16 +41,21 @@ __all__ = ['Quality', 'Snapshot', 'Trainer']
 class Trainer:
     def __init__(self, cfg: Config, names: list[str], source: Sequence[Sample],
                  prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None,
-                 sequences: int = 1, reserve_cores: int = 0) -> None:
+                 sequences: int = 1, reserve_cores: int = 0, dist: DistContext | None = None) -> None:
         """``sequences`` > 1 with train.sequence_residuals: samples carry a sequence index and each
         sequence gets its own small residual on the shared rig. ``reserve_cores``: cores that
-        train.threads = 0 (auto) leaves to others (the live node's callbacks)."""
+        train.threads = 0 (auto) leaves to others (the live node's callbacks). ``dist``: this
+        process's rank in a torchrun job; ``source`` is then this rank's share of the samples and
+        the gradients of every trainable parameter are averaged over the ranks (DDP)."""
         self.cfg = cfg
+        self.dist = dist or DistContext()
         torch.set_num_threads(torch_threads(cfg.train, reserve_cores))
         # torch.optim imports torch._dynamo on the first optimiser (about 2 s, holding the import
         # lock and the GIL): pay it here, before a live node's callbacks depend on the GIL
         importlib.import_module('torch._dynamo')
         self.device = select_device(cfg.train.device)
+        if self.dist.enabled and self.device.type == 'cuda':  # one GPU per rank
+            self.device = torch.device('cuda', torch.cuda.current_device())
         backward = {c.name: c.backward for c in cfg.cameras}
         torch.manual_seed(cfg.train.seed)
         self.rig = LearnableRig(names, cfg.reference_name, backward, prior,
@@ -61,6 +67,7 @@ class Trainer:
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
         self.stage_index, self.stage_step, self.global_step, self.samples_seen = 0, 0, 0, 0
         self.optimizer: torch.optim.Optimizer | None = None
+        self.ddp: torch.nn.Module | None = None  # DistributedDataParallel over the model, per stage
         self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
         self.stage2 = RotationStage()
         self.depth_cache = FrozenDepthCache()
@@ -103,8 +110,8 @@ class Trainer:
         rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
         if stage.full_batch_motion and self.stage2.fit_start is None:
             self.stage2.fit_start = m.rig.euler.detach().clone()
-        for p in m.rig.parameters():
-            p.requires_grad_(stage.train_extrinsics and any(p is q for q in rig_params))
+        for p in m.rig.parameters():  # (an empty residual table of a single drive never trains)
+            p.requires_grad_(stage.train_extrinsics and any(p is q for q in rig_params) and p.numel() > 0)
         s = stage.settings
         groups = []
         if stage.train_depth:
@@ -118,6 +125,14 @@ class Trainer:
             groups.append({'params': [m.intrinsics_delta], 'lr': self.cfg.train.lr_intrinsics})
         self.optimizer = (torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups))
         self.scheduler = None
+        self.ddp = None
+        if self.dist.enabled and not stage.full_batch_motion:
+            # rebuilt per stage: DDP reduces the parameters that require a gradient when it is built.
+            # Stage 2 needs none: every rank fits the same gathered ego-motion.
+            from torch.nn.parallel import DistributedDataParallel
+
+            self.ddp = DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == 'cuda'
+                                               else None, find_unused_parameters=False)
         if stage.schedule == 'cosine':
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
@@ -155,19 +170,22 @@ class Trainer:
         """The current stage's loss terms: stage 2 over the cached ego-motion, others on a batch."""
         tc = self.cfg.train
         if stage.full_batch_motion:
-            self.stage2.motion_cache(self.model, self.source, tc.seed, self.device, self.monitor.record_motion)
+            self.stage2.motion_cache(self.model, self.source, tc.seed, self.device, self.monitor.record_motion,
+                                     gather=self.dist.gather_rows if self.dist.enabled else None)
             pc, parts = self.stage2.loss(self.model, tc)
             return {'pose_consistency': pc.float(), **{k: v.float() for k, v in parts.items()}}, []
         # a retry after a bad step draws other samples (the same ones would fail the same way)
         retry = self.guard.faults.in_a_row
-        rng = np.random.default_rng([tc.seed, self.global_step] + ([retry] if retry else []))
+        rank = [1_000 + self.dist.rank] if self.dist.enabled else []  # each rank its own draws
+        rng = np.random.default_rng([tc.seed, self.global_step] + ([retry] if retry else []) + rank)
         picks = rng.integers(len(self.source), size=tc.batch_size)
         samples = [self.source[int(i)] for i in picks]
         with record_function('collate'):
             batch = collate(samples, self.device)
         cached = stage.needs_depth and not stage.train_depth and not tc.learn_intrinsics  # depth net frozen
-        out = self.model(batch, with_depth=stage.needs_depth and not cached, grad_pose=stage.train_pose,
-                         grad_depth=stage.train_depth)
+        forward = self.ddp if self.ddp is not None else self.model
+        out = forward(batch, with_depth=stage.needs_depth and not cached, grad_pose=stage.train_pose,
+                      grad_depth=stage.train_depth)
         if cached:
             with record_function('forward.depth_net'):
                 out.depth = self.depth_cache.depth(self.model, samples, batch)
@@ -193,6 +211,8 @@ class Trainer:
         losses = {k: float(v.detach()) for k, v in terms.items()}
         losses['total'] = float(loss.detach()) if isinstance(loss, torch.Tensor) else float(loss)
         fault = self.guard.loss_fault(losses)
+        if self.dist.enabled and self.dist.any(bool(fault)) and not fault:  # all ranks skip, or none
+            fault = 'non-finite loss on another rank'
         if not fault and isinstance(loss, torch.Tensor) and loss.requires_grad:
             with record_function('backward'):
                 loss.backward()
@@ -215,8 +235,9 @@ class Trainer:
         E = self.rig.as_numpy()
         self.monitor.record(E, losses['total'])
         self.monitor.record_motion(samples)
-        row = {'stage': stage.name, 'global_step': self.global_step, 'losses': losses,
-               'extrinsics': {n: e.tolist() for n, e in E.items()}}
+        # arrays, not nested lists: 20 000 rows of lists were 660 000 objects for Python's garbage
+        # collector to walk, a 90 ms pause of every thread (the live node's callbacks) each time
+        row = {'stage': stage.name, 'global_step': self.global_step, 'losses': losses, 'extrinsics': E}
         with self._lock:
             self.log.append(row)
         dt = time.perf_counter() - t0
@@ -288,7 +309,10 @@ class Trainer:
         return checkpoints.trainer_state(self)
 
     def save_checkpoint(self, path: str | Path | None = None) -> Path | None:
-        """Atomic write of the whole state to ``path`` (default <checkpoint_dir>/checkpoint.pt)."""
+        """Atomic write of the whole state to ``path`` (default <checkpoint_dir>/checkpoint.pt);
+        rank 0 alone writes (the ranks hold the same state)."""
+        if not self.dist.is_main:
+            return None
         if path is None:
             if self.checkpoint_dir is None:
                 return None

@@ -11,6 +11,7 @@ answers --help without importing this.
 from __future__ import annotations
 
 import collections
+import gc
 import sys
 import threading
 import time
@@ -169,6 +170,10 @@ class CalibratorNode(Node):
             return
         self.get_logger().info(f'calibrating {len(self.names)} cameras (reference {self.reference}) on '
                                f'{self.trainer.device}; extrinsics on /sesc/extrinsics')
+        # what exists now (modules, networks, imports) lives as long as the node: out of the garbage
+        # collector's full passes, which otherwise walk it all and pause every thread, callbacks too
+        gc.collect()
+        gc.freeze()
 
     def _on_tf(self, msg) -> None:
         add_transforms(self.tf_edges, msg.transforms)
