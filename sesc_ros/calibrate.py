@@ -15,6 +15,8 @@ from .config import Config
 from .ingest.bag_health import BagHealth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
+from .method.distributed import DistContext, from_environment
+from .method.networks import select_device
 from .method.step_guard import TrainingDivergedError
 from .method.trainer import Snapshot, Trainer
 from .outputs.evaluation import extrinsic_errors, format_table, mean_errors
@@ -67,6 +69,22 @@ def ingest_bag(bag: str | Path, cfg: Config, progress: bool = True) -> IngestedB
     resolved = replace(cfg, cameras=cams.cameras, reference=cams.reference)
     resolved.validate()
     return IngestedBag(resolved, cams, samples, stats, time.perf_counter() - t0, health)
+
+
+def parameter_fingerprint(model: torch.nn.Module) -> str:
+    """A short hash of every parameter (not BatchNorm statistics, which each rank updates itself)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for name, p in sorted(model.named_parameters()):
+        h.update(name.encode())
+        h.update(p.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def _cameras_of(bag: Path, cfg: Config) -> BagCameras:
+    with open_bag(bag) as reader:
+        return resolve_cameras(reader, cfg)
 
 
 def describe_ingest(ing: IngestedBag) -> str:
@@ -131,36 +149,63 @@ def choose_prior(ing: IngestedBag, names: list[str], use_prior: bool) -> dict[st
 def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_truth: str | Path | None = None,
               resume: bool = False, progress: bool = True, use_prior: bool = True) -> int:
     """The whole curriculum over one bag, or several drives of one rig (one sequence each);
-    writes the results folder. Returns a process exit code."""
-    out_dir = Path(out_dir)
+    writes the results folder. Returns a process exit code. Launched by torchrun, each rank
+    ingests and trains on its share of the drives, and rank 0 alone writes and prints; the other
+    ranks log to <out>/logs/rank<N>.log."""
     bags = [Path(b) for b in bag] if isinstance(bag, list | tuple) else [Path(bag)]
-    ings = []
-    for b in bags:
-        ings.append(ingest_bag(b, cfg, progress))
-        print(describe_ingest(ings[-1]), file=sys.stderr)
-    ing = ings[0]
+    dist = from_environment(select_device(cfg.train.device))
+    try:
+        if dist.enabled:
+            if len(bags) < dist.world_size:
+                print(f'sesc calibrate: error: {dist.world_size} ranks for {len(bags)} drives: each rank needs '
+                      'at least one drive', file=sys.stderr)
+                return 2
+            if not dist.is_main:
+                logs = Path(out_dir) / 'logs'
+                logs.mkdir(parents=True, exist_ok=True)
+                sys.stdout = sys.stderr = open(logs / f'rank{dist.rank}.log', 'w', buffering=1)  # noqa: SIM115
+        return _calibrate(bags, cfg, Path(out_dir), ground_truth, resume, progress and dist.is_main, use_prior, dist)
+    finally:
+        dist.close()
+
+
+def _calibrate(all_bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str | Path | None, resume: bool,
+               progress: bool, use_prior: bool, dist: DistContext) -> int:
+    mine = dist.share(list(range(len(all_bags))))  # indices of this rank's drives (its sequences)
+    bags = all_bags
+    ings: dict[int, IngestedBag] = {}
+    for q in mine:
+        ings[q] = ingest_bag(bags[q], cfg, progress)
+        print(describe_ingest(ings[q]), file=sys.stderr)
+    ing = ings[mine[0]]
     names = [c.name for c in ing.cfg.cameras]
-    for b, other in zip(bags[1:], ings[1:], strict=True):
+    for q, other in ings.items():
         if [c.name for c in other.cfg.cameras] != names:
-            print(f'sesc calibrate: error: {b} has cameras {[c.name for c in other.cfg.cameras]}, {bags[0]} has '
-                  f'{names}: one rig per calibration', file=sys.stderr)
+            print(f'sesc calibrate: error: {bags[q]} has cameras {[c.name for c in other.cfg.cameras]}, '
+                  f'{bags[mine[0]]} has {names}: one rig per calibration', file=sys.stderr)
             return 2
-    samples = [replace(s, sequence=q) for q, i in enumerate(ings) for s in i.samples]
-    if not samples:
+    if dist.enabled and len({tuple(n) for n in dist.all_gather_objects(names)}) > 1:
+        print('sesc calibrate: error: the ranks\' drives have different cameras: one rig per calibration',
+              file=sys.stderr)
+        return 2
+    samples = [replace(s, sequence=q) for q, i in ings.items() for s in i.samples]
+    if dist.any(not samples):
         print('sesc calibrate: error: no usable samples in the bag (see the drop counts above)', file=sys.stderr)
         return 3
     if len(bags) > 1:
         print(f'{len(bags)} sequences: ' + ('one shared rig plus a residual per sequence'
                                            if cfg.train.sequence_residuals else
-                                           'one shared rig (train.sequence_residuals=true for per-bag residuals)'),
-              file=sys.stderr)
+                                           'one shared rig (train.sequence_residuals=true for per-bag residuals)')
+              + (f', over {dist.world_size} ranks ({len(mine)} here)' if dist.enabled else ''), file=sys.stderr)
     gt_path = Path(ground_truth) if ground_truth else bags[0] / 'ground_truth.yaml'
     gt = None
     if ground_truth or gt_path.exists():
         gt = ground_truth_for(read_ground_truth(gt_path), ing.cams)
         print(f'ground truth: {gt_path}', file=sys.stderr)
     prior = choose_prior(ing, names, use_prior)
-    trainer = Trainer(ing.cfg, names, samples, prior=prior, checkpoint_dir=out_dir, sequences=len(bags))
+    if dist.enabled:  # every rank starts from rank 0's prior (its first drive's /tf_static)
+        prior = dist.all_gather_objects(prior)[0]
+    trainer = Trainer(ing.cfg, names, samples, prior=prior, checkpoint_dir=out_dir, sequences=len(bags), dist=dist)
     ckpt = out_dir / 'checkpoint.pt'
     if resume:
         if not ckpt.exists():
@@ -179,8 +224,9 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
     interrupted, diverged = False, ''
     current = trainer.snapshot().stage_index
     curve: list[tuple] = []  # (step, seconds, stage, mean m, mean deg) against ground truth: time to accuracy
+    budget = ing.cfg.train.stop_after_steps
     try:
-        while not trainer.finished:
+        while not trainer.finished and not (budget and trainer.global_step >= budget):
             stage = trainer.stage.name
             trainer.step()
             snap = trainer.snapshot()
@@ -209,14 +255,27 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
         bar.close()
     trainer.save_checkpoint()
     snap = trainer.snapshot()
-    data_used = {'bag': str(bags[0]) if len(bags) == 1 else [str(b) for b in bags], 'samples': len(samples),
-                 'samples_seen': snap.samples_seen,
-                 'ingest': ing.stats.as_dict() if len(bags) == 1 else [i.stats.as_dict() for i in ings],
-                 'bag_health': ing.health.as_dict() if len(bags) == 1 else [i.health.as_dict() for i in ings],
-                 'ingest_seconds': round(sum(i.seconds for i in ings), 2),
+    # every drive's ingest figures, in drive order, from whichever rank read it
+    per_drive: dict[int, tuple] = {}
+    for part in dist.all_gather_objects({q: (i.stats.as_dict(), i.health.as_dict(), i.seconds)
+                                         for q, i in ings.items()}):
+        per_drive.update(part)
+    stats_of = [per_drive[q] for q in range(len(bags))]
+    data_used = {'bag': str(bags[0]) if len(bags) == 1 else [str(b) for b in bags],
+                 'samples': int(dist.sum(len(samples))), 'samples_seen': int(dist.sum(snap.samples_seen)),
+                 'ingest': stats_of[0][0] if len(bags) == 1 else [d[0] for d in stats_of],
+                 'bag_health': stats_of[0][1] if len(bags) == 1 else [d[1] for d in stats_of],
+                 'ingest_seconds': round(sum(d[2] for d in stats_of), 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step,
                  'stages': trainer.stage_ends, 'threads': torch.get_num_threads(),
-                 'bad_steps': trainer.guard.faults.as_dict()}
+                 'bad_steps': trainer.guard.faults.as_dict(), 'world_size': dist.world_size}
+    if dist.enabled:
+        data_used['drives_per_rank'] = [[str(b) for b in bags[r::dist.world_size]] for r in range(dist.world_size)]
+    if dist.enabled:  # the ranks hold the same parameters: each says so in its own log
+        print(f'rank {dist.rank} of {dist.world_size}: step {snap.global_step}, drives {mine}, parameters '
+              f'{parameter_fingerprint(trainer.model)}', file=sys.stderr)
+    if not dist.is_main:  # rank 0 writes the results and prints the summary
+        return 4 if diverged else 130 if interrupted else 0
     if curve:
         data_used['time_to_accuracy'] = curve
     report = write_results(out_dir, snap, ing.cfg.cameras, ing.cfg.reference_name, prior, data_used, gt,
@@ -234,6 +293,9 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
         print(f'\ninterrupted at step {snap.global_step}; partial results in {out_dir}. '
               f'Continue with: sesc calibrate {" ".join(map(str, bags))} --out {out_dir} --resume', file=sys.stderr)
         return 130
+    if not trainer.finished:
+        print(f'stopped at step {snap.global_step} (train.stop_after_steps); continue with: sesc calibrate '
+              f'{" ".join(map(str, bags))} --out {out_dir} --resume --set train.stop_after_steps=0', file=sys.stderr)
     if gt is not None:
         print(format_table(extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name),
                            f'final errors against ground truth ({snap.global_step} steps, '
@@ -241,7 +303,8 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
     for q, E in enumerate(snap.sequence_extrinsics):  # each drive's own rig against its own ground truth
         path = bags[q] / 'ground_truth.yaml'
         if path.exists():
-            g = ground_truth_for(read_ground_truth(path), ings[q].cams)
+            cams = ings[q].cams if q in ings else _cameras_of(bags[q], cfg)  # a drive another rank read
+            g = ground_truth_for(read_ground_truth(path), cams)
             print(format_table(extrinsic_errors(E, g.extrinsics(), ing.cfg.reference_name),
                                f'sequence {q} ({bags[q].name}): shared rig + its residual'))
     for name, e in report.get('intrinsics_vs_ground_truth', {}).items():

@@ -96,6 +96,8 @@ class TrainConfig:
     crop_top: float = 0.15                 # rows excluded from the spatial loss
     crop_bottom: float = 0.25
     checkpoint_every: int = 100
+    stop_after_steps: int = 0              # sesc calibrate: stop after this many steps in all and write
+                                           # that state (a time box; --resume goes on); 0: the curriculum
     skip_stages: list[str] = field(default_factory=list)
     stages: dict[str, StageConfig] = field(default_factory=dict)  # per-stage overrides by name
     init_checkpoint: str = ''              # networks from a checkpoint this project produced
@@ -178,6 +180,8 @@ class Config:
             raise ConfigError(f'node.input_qos: sensor_data or reliable, got {self.node.input_qos!r}')
         if self.node.after_convergence not in ('refine', 'idle'):
             raise ConfigError(f'node.after_convergence: refine or idle, got {self.node.after_convergence!r}')
+        if self.ingest.buffer_policy not in ('informative', 'fifo'):
+            raise ConfigError(f'ingest.buffer_policy: informative or fifo, got {self.ingest.buffer_policy!r}')
         if self.node.publish_rate_hz <= 0:
             raise ConfigError('node.publish_rate_hz: must be positive')
         if not 0 < self.node.gil_switch_ms <= 100:

@@ -39,8 +39,10 @@ class RotationStage:
         self.verdict: dict[str, dict] = {}       # the guard's verdict per camera
 
     def motion_cache(self, model: SescModel, source: Sequence[Sample], seed: int, device,
-                     on_samples=None) -> Tensor:
-        """Ego-motion of every sample (up to MAX_MOTION_SAMPLES) from the frozen pose net, float64."""
+                     on_samples=None, gather=None) -> Tensor:
+        """Ego-motion of every sample (up to MAX_MOTION_SAMPLES) from the frozen pose net, float64.
+        ``gather`` (rows of every rank, in a torchrun job) joins the ranks' ego-motion, so the fit
+        does not depend on how many ranks share the samples."""
         if self.motion is None:
             n = len(source)
             idx = np.arange(n)
@@ -59,6 +61,8 @@ class RotationStage:
                     yaw += [signed_yaw(s, ref) for s in samples]
             self.motion = torch.cat(chunks)
             self.odometry_yaw = torch.tensor(yaw, dtype=torch.float64)
+            if gather is not None:
+                self.motion, self.odometry_yaw = gather(self.motion), gather(self.odometry_yaw)
         return self.motion
 
     def loss(self, model: SescModel, tc: TrainConfig) -> tuple[Tensor, dict[str, Tensor]]:
