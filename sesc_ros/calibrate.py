@@ -179,13 +179,12 @@ def _calibrate(all_bags: list[Path], cfg: Config, out_dir: Path, ground_truth: s
         print(describe_ingest(ings[q]), file=sys.stderr)
     ing = ings[mine[0]]
     names = [c.name for c in ing.cfg.cameras]
-    for q, other in ings.items():
-        if [c.name for c in other.cfg.cameras] != names:
-            print(f'sesc calibrate: error: {bags[q]} has cameras {[c.name for c in other.cfg.cameras]}, '
-                  f'{bags[mine[0]]} has {names}: one rig per calibration', file=sys.stderr)
-            return 2
-    if dist.enabled and len({tuple(n) for n in dist.all_gather_objects(names)}) > 1:
-        print('sesc calibrate: error: the ranks\' drives have different cameras: one rig per calibration',
+    mismatch = next((f'{bags[q]} has cameras {[c.name for c in other.cfg.cameras]}, {bags[mine[0]]} has {names}'
+                     for q, other in ings.items() if [c.name for c in other.cfg.cameras] != names), '')
+    if len({tuple(n) for n in dist.all_gather_objects(names)}) > 1 and not mismatch:  # (every rank gathers)
+        mismatch = 'the ranks\' drives have different cameras'
+    if dist.any(bool(mismatch)):  # every rank leaves here together (no rank waits in a collective)
+        print(f'sesc calibrate: error: {mismatch or "another rank has other cameras"}: one rig per calibration',
               file=sys.stderr)
         return 2
     samples = [replace(s, sequence=q) for q, i in ings.items() for s in i.samples]
