@@ -134,6 +134,11 @@ def describe_rotation_fit(fit: dict[str, dict]) -> str:
         verdict = f'KEPT START: {v["reason"]}' if v['kept_start'] else 'accepted'
         lines.append(f'  {name:<14} rotation {v["rotation_residual_deg"]:.3f} deg ({v["rotation_residual_ratio"]:.2f}x)'
                      f'  direction {v["direction_residual_deg"]:.2f} deg  {verdict}')
+        if 'rotation_std_deg' in v:  # (checkpoints of earlier versions lack it)
+            std = v['rotation_std_deg']
+            lines.append(f'  {"":<14} determined to (1 sigma) pitch {std["pitch"]:.3f} / yaw {std["yaw"]:.3f} / roll '
+                         f'{std["roll"]:.3f} deg' + (f'; UNDETERMINED: {", ".join(v["undetermined"])}'
+                                                     if v['undetermined'] else ''))
     return '\n'.join(lines)
 
 
@@ -312,7 +317,7 @@ def _calibrate(all_bags: list[Path], cfg: Config, out_dir: Path, ground_truth: s
               f'{e["learned_principal_point_error_px"]:.2f} px off')
     print(f'converged: {snap.quality.converged} ({snap.quality.reason})')
     print(f'results: {out_dir}/calibration.yaml, calibration.urdf.xml, static_transforms.sh, report.json, '
-          'convergence.png' + (', time_to_accuracy.png' if curve else ''))
+          'convergence.png, overlay_before.png, overlay_after.png' + (', time_to_accuracy.png' if curve else ''))
     return 0
 
 

@@ -84,6 +84,11 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
                       'rpy_deg': ' '.join(f'{np.degrees(v):.3f}' for v in rpy_from_matrix(pose[:3, :3])),
                       'rotation_spread_deg': f'{q.rot_spread_deg.get(name, 0.0):.4f}',
                       'translation_spread_m': f'{q.trans_spread_m.get(name, 0.0):.5f}'}
+        fit = q.rotation_fit.get(name, {})
+        if 'rotation_std_deg' in fit:  # after stage 2: what its ego-motion determined, 1 sigma
+            cam_values['rotation_std_deg'] = ' '.join(f'{a}={v:.3f}' for a, v in fit['rotation_std_deg'].items())
+            if fit['undetermined']:
+                cam_values['undetermined'] = ' '.join(fit['undetermined'])
         if age > stale_s:
             statuses.append(_status(node, DiagnosticStatus.STALE, f'camera {name}',
                                          f'no image for {age:.1f} s', cam_values))
