@@ -134,9 +134,9 @@ def describe_rotation_fit(fit: dict[str, dict]) -> str:
         verdict = f'KEPT START: {v["reason"]}' if v['kept_start'] else 'accepted'
         lines.append(f'  {name:<14} rotation {v["rotation_residual_deg"]:.3f} deg ({v["rotation_residual_ratio"]:.2f}x)'
                      f'  direction {v["direction_residual_deg"]:.2f} deg  {verdict}')
-        if 'rotation_std_deg' in v:  # (checkpoints of earlier versions lack it)
-            std = v['rotation_std_deg']
-            lines.append(f'  {"":<14} determined to (1 sigma) pitch {std["pitch"]:.3f} / yaw {std["yaw"]:.3f} / roll '
+        if 'rotation_std_floor_deg' in v:  # (checkpoints of earlier versions lack it)
+            std = v['rotation_std_floor_deg']
+            lines.append(f'  {"":<14} the data limit (1 sigma) pitch {std["pitch"]:.3f} / yaw {std["yaw"]:.3f} / roll '
                          f'{std["roll"]:.3f} deg' + (f'; UNDETERMINED: {", ".join(v["undetermined"])}'
                                                      if v['undetermined'] else ''))
     return '\n'.join(lines)

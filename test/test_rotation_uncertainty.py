@@ -7,7 +7,7 @@ import torch
 
 from sesc_ros.method.geometry import axis_angle_to_matrix, make_transform
 from sesc_ros.method.losses.pose_consistency import eliminate_translation
-from sesc_ros.method.rotation_uncertainty import AXES, rotation_std_deg, undetermined
+from sesc_ros.method.rotation_uncertainty import AXES, rotation_std_floor_deg, undetermined
 
 
 def _drive(turning: bool, seed: int, n: int = 300, rot_noise_deg: float = 0.03, trans_noise_m: float = 0.003):
@@ -36,7 +36,7 @@ def _drive(turning: bool, seed: int, n: int = 300, rot_noise_deg: float = 0.03, 
 def _std(E, P):
     R = torch.stack([torch.eye(3, dtype=torch.float64), E[:3, :3]])
     t = eliminate_translation(R, P, 0, torch.stack([torch.zeros(3, dtype=torch.float64), E[:3, 3]]))
-    return rotation_std_deg(R, t, P, 0)[1]
+    return rotation_std_floor_deg(R, t, P, 0)[1]
 
 
 def test_straight_driving_leaves_the_rotation_about_the_travel_direction_undetermined():

@@ -14,7 +14,7 @@ from ..sample import Sample, collate
 from .geometry import make_transform
 from .losses.pose_consistency import eliminate_translation, pose_consistency_loss, rotation_fit, yaw_gain
 from .model import SescModel
-from .rotation_uncertainty import rotation_std_deg, undetermined
+from .rotation_uncertainty import rotation_std_floor_deg, undetermined
 
 MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
 MIN_EGO_ROTATION_DEG = 0.1  # guard: RMS ego-rotation per frame below which roll is undetermined
@@ -104,7 +104,7 @@ class RotationStage:
             rig_reason = ''
         with torch.no_grad():  # what the ego-motion determined, per axis (before any start is kept)
             R = rig.rotations()
-            std = rotation_std_deg(R, eliminate_translation(R, P, ref, rig.translations().detach()), P, ref)
+            std = rotation_std_floor_deg(R, eliminate_translation(R, P, ref, rig.translations().detach()), P, ref)
         for i, name in enumerate(rig.others):
             k = rig.names.index(name)
             direction = math.degrees(float(dir_res[k]))
@@ -121,5 +121,5 @@ class RotationStage:
                                   'odometry_rotation_deg': round(expected, 4) if expected is not None else None,
                                   'yaw_gain': round(gain, 4) if gain is not None else None,
                                   'kept_start': kept, 'reason': reason or 'ego-motion consistent',
-                                  'rotation_std_deg': {a: round(v, 4) for a, v in std[k].items()},
+                                  'rotation_std_floor_deg': {a: round(v, 4) for a, v in std[k].items()},
                                   'undetermined': undetermined(std[k])}

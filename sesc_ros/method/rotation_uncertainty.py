@@ -1,14 +1,15 @@
-"""How well stage 2's ego-motion determines each camera's rotation: a Gauss-Newton (Laplace)
-covariance of the rotation about each axis of the reference camera's frame.
+"""How well stage 2's ego-motion can determine each camera's rotation: a Gauss-Newton (Laplace)
+standard deviation of the rotation about each axis of the reference camera's frame.
 
 The pose-consistency residuals of one camera, per sample and context, are its ego-rotation seen
 from the reference against the reference's own (3 angles) and the translation the rig leaves
 unexplained (3 metres, with the camera's translation held at stage 2's least-squares value).
-Their noise is estimated from the residuals themselves, per kind. Straight driving leaves the
-rotation about the direction of travel without information: its standard deviation grows large,
-which is the point (the data did not determine it). The residuals of one sample are treated as
-independent: an honest figure for white ego-motion noise, optimistic for a pose net's systematic
-errors, so it says what the data left undetermined more reliably than how far off the rest is.
+Their noise is estimated from the residuals themselves, per kind, and taken as independent.
+
+It is a floor, not an error bar: it says what the data cannot determine better than this, so an
+axis the driving does not excite (roll on straight driving) shows up as large, which is its use.
+A pose net's errors are systematic, not white, so the real error can be far larger: on the sample
+bag, yaw errors of 0.5-2 deg against a 0.04 deg floor (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def _residuals(R_i: Tensor, P_i: Tensor, P_ref: Tensor, t_i: Tensor) -> Tensor:
     return torch.cat([rot, trans], -1)
 
 
-def rotation_std_deg(R: Tensor, t: Tensor, P: Tensor, ref_index: int) -> dict[int, dict[str, float]]:
+def rotation_std_floor_deg(R: Tensor, t: Tensor, P: Tensor, ref_index: int) -> dict[int, dict[str, float]]:
     """Per non-reference camera index: the standard deviation [deg] of its rotation about each
     axis of the reference frame (``AXES``), from R (N, 3, 3), t (N, 3) and ego-motion P
     (M, N, K, 4, 4), capped at ``MAX_STD_DEG`` (no information at all)."""

@@ -85,8 +85,9 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
                       'rotation_spread_deg': f'{q.rot_spread_deg.get(name, 0.0):.4f}',
                       'translation_spread_m': f'{q.trans_spread_m.get(name, 0.0):.5f}'}
         fit = q.rotation_fit.get(name, {})
-        if 'rotation_std_deg' in fit:  # after stage 2: what its ego-motion determined, 1 sigma
-            cam_values['rotation_std_deg'] = ' '.join(f'{a}={v:.3f}' for a, v in fit['rotation_std_deg'].items())
+        if 'rotation_std_floor_deg' in fit:  # after stage 2: what its ego-motion could determine, 1 sigma
+            floor = fit['rotation_std_floor_deg']
+            cam_values['rotation_std_floor_deg'] = ' '.join(f'{a}={v:.3f}' for a, v in floor.items())
             if fit['undetermined']:
                 cam_values['undetermined'] = ' '.join(fit['undetermined'])
         if age > stale_s:
