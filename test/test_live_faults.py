@@ -101,6 +101,20 @@ def test_node_diagnostics_name_the_fault_and_the_node_stays_up(tmp_path):
         assert node.thread._thread.is_alive()  # the node and its trainer thread stay up
         after = node.trainer.snapshot().extrinsics
         assert all(np.array_equal(before[n], after[n]) for n in node.names)  # last good extrinsics kept
+
+        # ~/reset answers at once (the executor never waits for the step in flight) and a fresh
+        # trainer takes over from the prior
+        from std_srvs.srv import Trigger
+
+        failed, failed_thread = node.trainer, node.thread
+        t0 = time.monotonic()
+        reply = node._on_reset(Trigger.Request(), Trigger.Response())
+        assert reply.success and time.monotonic() - t0 < 0.5, reply.message
+        deadline = time.monotonic() + 30
+        while node.trainer is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert node.trainer is not None and node.trainer is not failed and node.thread.error is None
+        assert node.trainer.global_step == 0 and not failed_thread.alive
         node.shutdown()
         node.destroy_node()
     finally:

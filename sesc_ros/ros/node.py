@@ -335,7 +335,18 @@ class CalibratorNode(Node):
         if self.trainer is None:
             response.success, response.message = False, f'waiting for the rig on {self.cfg.tf_topic}; not started'
             return response
-        self.thread.stop()
-        self._start_trainer()
-        response.success, response.message = True, 'calibration restarted (buffered samples kept)'
+        old = self.thread
+        self.trainer = None  # diagnostics say "building the networks" until the new one runs
+
+        def restart() -> None:  # stopping waits for the step in flight: never on the executor
+            old.stop()
+            try:
+                self._start_trainer()
+            except Exception as exc:  # reported on /diagnostics as ERROR; the node stays up
+                self.start_error = f'{type(exc).__name__}: {exc}'
+                self.get_logger().error(f'the trainer did not restart: {self.start_error}')
+
+        threading.Thread(target=restart, name='sesc-trainer-restart', daemon=True).start()
+        response.success, response.message = True, ('calibration restarting from the prior (buffered samples '
+                                                     'kept); /diagnostics says when it trains')
         return response
