@@ -8,8 +8,16 @@ python="${PYTHON:-python3}"
 stamp="$venv/.sesc_setup_stamp"
 key="$(cat "$root/requirements.txt" "$root/requirements-interfaces.txt" "$root/setup.py" "$root/setup.cfg" "$root/package.xml" | sha256sum | cut -d' ' -f1)"
 
+# tf2_msgs needs cmake and a C compiler; without them everything else still works (the node then
+# runs without /tf_static), so say so loudly and go on; the next run tries again
+interfaces_or_warn() {
+  bash "$root/scripts/build_interfaces.sh" "$venv" || echo "[setup] WARNING: tf2_msgs could not be built (needs cmake" \
+    "and a C compiler): the node will run without /tf_static in or out, and test_tf.py will fail" >&2
+}
+
 if [[ -f "$stamp" && "$(cat "$stamp")" == "$key" && -x "$venv/lib/sesc_ros/calibrator" ]]; then
-  exec bash "$root/scripts/build_interfaces.sh" "$venv"  # its own stamp: a no-op when built
+  interfaces_or_warn  # its own stamp: a no-op when built
+  exit 0
 fi
 
 echo "[setup] creating $venv"
@@ -27,6 +35,6 @@ for item in package.xml config launch checkpoints; do ln -sfn "$root/$item" "$ve
 mkdir -p "$venv/lib/sesc_ros"
 install -m 755 "$venv/bin/calibrator" "$venv/lib/sesc_ros/calibrator"
 # tf2_msgs (for /tf_static in and out) has no wheel: build it from its interface definition
-bash "$root/scripts/build_interfaces.sh" "$venv"
+interfaces_or_warn
 echo "$key" > "$stamp"
 echo "[setup] done"
