@@ -23,27 +23,21 @@ from sesc_ros.config import load_config
 from sesc_ros.method import rotation_stage
 from sesc_ros.method.geometry import axis_angle_to_matrix
 from sesc_ros.method.losses.pose_consistency import eliminate_translation
-from sesc_ros.method.rotation_uncertainty import AXES, FD_STEP, _residuals, rotation_std_floor_deg
+from sesc_ros.method.rotation_uncertainty import (
+    AXES,
+    normal_equations,
+    residual_jacobian,
+    residual_weights,
+    rotation_std_floor_deg,
+)
 from sesc_ros.method.trainer import Trainer
 from sesc_ros.outputs.groundtruth import read_ground_truth
 
 
 def _gauss_newton(R: torch.Tensor, P_i: torch.Tensor, P_ref: torch.Tensor, t: torch.Tensor, iters: int = 3):
     for _ in range(iters):
-        r0 = _residuals(R, P_i, P_ref, t).reshape(-1, 6)
-        cols = []
-        for axis in range(3):
-            d = torch.zeros(3, dtype=torch.float64)
-            d[axis] = FD_STEP
-            plus = _residuals(R @ axis_angle_to_matrix(d), P_i, P_ref, t).reshape(-1, 6)
-            minus = _residuals(R @ axis_angle_to_matrix(-d), P_i, P_ref, t).reshape(-1, 6)
-            cols.append((plus - minus) / (2 * FD_STEP))
-        J = torch.stack(cols, -1)
-        n = max(r0.shape[0] * 3 - 3, 1)
-        var = torch.stack([r0[:, :3].square().sum() / n, r0[:, 3:].square().sum() / n])
-        w = torch.cat([var[0].expand(3), var[1].expand(3)]).reciprocal()
-        H = ((J.transpose(-1, -2) * w) @ J).sum(0)
-        g = ((J.transpose(-1, -2) * w) @ r0[..., None]).sum(0)[:, 0]
+        r0, J = residual_jacobian(R, P_i, P_ref, t)
+        H, g = normal_equations(r0, J, residual_weights(r0))
         R = R @ axis_angle_to_matrix(-torch.linalg.solve(H, g))
     return R
 

@@ -174,10 +174,9 @@ def calibrate(bag: str | Path | list, cfg: Config, out_dir: str | Path, ground_t
         dist.close()
 
 
-def _calibrate(all_bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str | Path | None, resume: bool,
+def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str | Path | None, resume: bool,
                progress: bool, use_prior: bool, dist: DistContext) -> int:
-    mine = dist.share(list(range(len(all_bags))))  # indices of this rank's drives (its sequences)
-    bags = all_bags
+    mine = dist.share(list(range(len(bags))))  # indices of this rank's drives (its sequences)
     ings: dict[int, IngestedBag] = {}
     for q in mine:
         ings[q] = ingest_bag(bags[q], cfg, progress)
@@ -274,7 +273,7 @@ def _calibrate(all_bags: list[Path], cfg: Config, out_dir: Path, ground_truth: s
                  'stages': trainer.stage_ends, 'threads': torch.get_num_threads(),
                  'bad_steps': trainer.guard.faults.as_dict(), 'world_size': dist.world_size}
     if dist.enabled:
-        data_used['drives_per_rank'] = [[str(b) for b in bags[r::dist.world_size]] for r in range(dist.world_size)]
+        data_used['drives_per_rank'] = [[str(b) for b in dist.share(bags, r)] for r in range(dist.world_size)]
     if dist.enabled:  # the ranks hold the same parameters: each says so in its own log
         print(f'rank {dist.rank} of {dist.world_size}: step {snap.global_step}, drives {mine}, parameters '
               f'{parameter_fingerprint(trainer.model)}', file=sys.stderr)

@@ -7,7 +7,13 @@ import torch
 
 from sesc_ros.method.geometry import axis_angle_to_matrix, make_transform
 from sesc_ros.method.losses.pose_consistency import eliminate_translation
-from sesc_ros.method.rotation_uncertainty import AXES, rotation_std_floor_deg, undetermined
+from sesc_ros.method.rotation_uncertainty import (
+    AXES,
+    normal_equations,
+    residual_jacobian,
+    rotation_std_floor_deg,
+    undetermined,
+)
 
 
 def _drive(turning: bool, seed: int, n: int = 300, rot_noise_deg: float = 0.03, trans_noise_m: float = 0.003):
@@ -51,27 +57,16 @@ def test_straight_driving_leaves_the_rotation_about_the_travel_direction_undeter
 def test_true_error_of_the_gauss_newton_fit_lies_within_two_sigma():
     """One Gauss-Newton step from the truth on noisy data is the fit a perfect stage 2 would
     reach; its error should lie within 2 reported sigma in about 95 % of drives."""
-    from sesc_ros.method.rotation_uncertainty import FD_STEP, _residuals
-
     inside, total = 0, 0
     for seed in range(40):
         E, P = _drive(True, seed)
         R = E[:3, :3]
         t = eliminate_translation(torch.stack([torch.eye(3, dtype=torch.float64), R]), P, 0,
                                   torch.stack([torch.zeros(3, dtype=torch.float64), E[:3, 3]]))[1]
-        r0 = _residuals(R, P[:, 1], P[:, 0], t).reshape(-1, 6)
-        cols = []
-        for axis in range(3):
-            d = torch.zeros(3, dtype=torch.float64)
-            d[axis] = FD_STEP
-            plus = _residuals(R @ axis_angle_to_matrix(d), P[:, 1], P[:, 0], t).reshape(-1, 6)
-            minus = _residuals(R @ axis_angle_to_matrix(-d), P[:, 1], P[:, 0], t).reshape(-1, 6)
-            cols.append((plus - minus) / (2 * FD_STEP))
-        J = torch.stack(cols, -1)
+        r0, J = residual_jacobian(R, P[:, 1], P[:, 0], t)
         # the simulated noise, known here: two noisy motions enter each residual
         w = torch.tensor([1 / (2 * math.radians(0.03) ** 2)] * 3 + [1 / (2 * 0.003**2)] * 3, dtype=torch.float64)
-        H = ((J.transpose(-1, -2) * w) @ J).sum(0)
-        g = ((J.transpose(-1, -2) * w) @ r0[..., None]).sum(0)[:, 0]
+        H, g = normal_equations(r0, J, w)
         delta = -torch.linalg.solve(H, g)                  # the fit's error in each axis [rad]
         std = _std(E, P)
         for a, err in zip(AXES, delta, strict=True):

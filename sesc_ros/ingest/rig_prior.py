@@ -1,6 +1,6 @@
 """Where each camera's starting extrinsics and velocity lever arm come from, when several sources
 exist: a prior file, the user's ``cameras.<name>.position``, and the /tf_static tree. The live node
-decides with this; the bag path shares the tree walk (tf_tree) and the lever rule (tf_levers)."""
+decides with this; the bag path shares the tree walk (tf_tree) and the lever rule (choose_levers)."""
 
 from __future__ import annotations
 
@@ -87,10 +87,9 @@ def needs_tree(cfg: Config, names: list[str], file_prior: dict[str, np.ndarray] 
 
 
 def tree_complete(cfg: Config, edges: Edges, odom_frame: str) -> bool:
-    """Every camera mounted, and the odometry's frame in the same tree when lever arms are wanted."""
+    """Every camera mounted, and the lever arms settled (given, not wanted, or found in the tree)."""
     mounting = camera_mounting(edges, {c.name: c.frame_id for c in cfg.cameras})
     if not mounting.complete:
         return False
-    if not cfg.ingest.lever_arm or configured_levers(cfg):
-        return True
-    return bool(odom_frame) and positions_in_frame(edges, mounting, odom_frame) is not None
+    levers, _ = choose_levers(cfg, edges, mounting, odom_frame)
+    return bool(levers) or not cfg.ingest.lever_arm

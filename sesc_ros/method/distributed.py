@@ -27,9 +27,9 @@ class DistContext:
     def is_main(self) -> bool:
         return self.rank == 0
 
-    def share(self, items: list) -> list:
-        """This rank's share of ``items`` (drives): every world_size-th from its rank."""
-        return items[self.rank::self.world_size]
+    def share(self, items: list, rank: int | None = None) -> list:
+        """This rank's (or ``rank``'s) share of ``items`` (drives): every world_size-th from it."""
+        return items[self.rank if rank is None else rank::self.world_size]
 
     def all_gather_objects(self, obj) -> list:
         """``obj`` of every rank, in rank order (small Python objects: names, paths, counts)."""

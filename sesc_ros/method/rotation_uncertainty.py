@@ -39,6 +39,33 @@ def _residuals(R_i: Tensor, P_i: Tensor, P_ref: Tensor, t_i: Tensor) -> Tensor:
     return torch.cat([rot, trans], -1)
 
 
+def residual_jacobian(R_i: Tensor, P_i: Tensor, P_ref: Tensor, t_i: Tensor) -> tuple[Tensor, Tensor]:
+    """Camera i's residuals (M K, 6) at R_i and their Jacobian (M K, 6, 3) with respect to a
+    rotation of R_i on the reference side, ``R_i exp([delta])`` (central differences)."""
+    r0 = _residuals(R_i, P_i, P_ref, t_i).reshape(-1, 6)
+    cols = []
+    for axis in range(3):
+        d = torch.zeros(3, dtype=R_i.dtype, device=R_i.device)
+        d[axis] = FD_STEP
+        plus = _residuals(R_i @ axis_angle_to_matrix(d), P_i, P_ref, t_i).reshape(-1, 6)
+        minus = _residuals(R_i @ axis_angle_to_matrix(-d), P_i, P_ref, t_i).reshape(-1, 6)
+        cols.append((plus - minus) / (2 * FD_STEP))
+    return r0, torch.stack(cols, -1)
+
+
+def residual_weights(r0: Tensor) -> Tensor:
+    """(6,) inverse noise variances, estimated per kind (rotation, translation) from the residuals."""
+    n = max(r0.shape[0] * 3 - 3, 1)
+    var = torch.stack([r0[:, :3].square().sum() / n, r0[:, 3:].square().sum() / n]).clamp_min(1e-18)
+    return torch.cat([var[0].expand(3), var[1].expand(3)]).reciprocal()
+
+
+def normal_equations(r0: Tensor, J: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
+    """Gauss-Newton's (H, g) = (sum J^T W J, sum J^T W r) for weights w (6,)."""
+    JtW = J.transpose(-1, -2) * w
+    return (JtW @ J).sum(0), (JtW @ r0[..., None]).sum(0)[:, 0]
+
+
 def rotation_std_floor_deg(R: Tensor, t: Tensor, P: Tensor, ref_index: int) -> dict[int, dict[str, float]]:
     """Per non-reference camera index: the standard deviation [deg] of its rotation about each
     axis of the reference frame (``AXES``), from R (N, 3, 3), t (N, 3) and ego-motion P
@@ -50,21 +77,8 @@ def rotation_std_floor_deg(R: Tensor, t: Tensor, P: Tensor, ref_index: int) -> d
         for i in range(R.shape[0]):
             if i == ref_index:
                 continue
-            P_i, P_ref = P[:, i], P[:, ref_index]
-            r0 = _residuals(R[i], P_i, P_ref, t[i]).reshape(-1, 6)
-            cols = []
-            for axis in range(3):  # perturb R_i on the reference side: R_i exp([delta])
-                d = torch.zeros(3, dtype=R.dtype, device=R.device)
-                d[axis] = FD_STEP
-                plus = _residuals(R[i] @ axis_angle_to_matrix(d), P_i, P_ref, t[i]).reshape(-1, 6)
-                minus = _residuals(R[i] @ axis_angle_to_matrix(-d), P_i, P_ref, t[i]).reshape(-1, 6)
-                cols.append((plus - minus) / (2 * FD_STEP))
-            J = torch.stack(cols, -1)                                         # (M K, 6, 3)
-            n = max(r0.shape[0] * 3 - 3, 1)
-            var = torch.stack([r0[:, :3].square().sum() / n, r0[:, 3:].square().sum() / n]).clamp_min(1e-18)
-            w = torch.cat([var[0].expand(3), var[1].expand(3)]).reciprocal()  # (6,)
-            H = (J.transpose(-1, -2) * w) @ J                                  # (M K, 3, 3)
-            H = H.sum(0)
+            r0, J = residual_jacobian(R[i], P[:, i], P[:, ref_index], t[i])
+            H, _ = normal_equations(r0, J, residual_weights(r0))
             try:
                 std = torch.linalg.inv(H).diagonal().clamp_min(0.0).sqrt()
             except RuntimeError:  # exactly singular (no motion at all): no information

@@ -171,7 +171,7 @@ class Trainer:
         tc = self.cfg.train
         if stage.full_batch_motion:
             self.stage2.motion_cache(self.model, self.source, tc.seed, self.device, self.monitor.record_motion,
-                                     gather=self.dist.gather_rows if self.dist.enabled else None)
+                                     gather=self.dist.gather_rows)
             pc, parts = self.stage2.loss(self.model, tc)
             return {'pose_consistency': pc.float(), **{k: v.float() for k, v in parts.items()}}, []
         # a retry after a bad step draws other samples (the same ones would fail the same way)
@@ -211,7 +211,7 @@ class Trainer:
         losses = {k: float(v.detach()) for k, v in terms.items()}
         losses['total'] = float(loss.detach()) if isinstance(loss, torch.Tensor) else float(loss)
         fault = self.guard.loss_fault(losses)
-        if self.dist.enabled and self.dist.any(bool(fault)) and not fault:  # all ranks skip, or none
+        if self.dist.any(bool(fault)) and not fault:  # every rank skips the step, or none
             fault = 'non-finite loss on another rank'
         if not fault and isinstance(loss, torch.Tensor) and loss.requires_grad:
             with record_function('backward'):

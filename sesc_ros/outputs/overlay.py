@@ -5,12 +5,15 @@ borders; a misalignment shows as broken edges at a glance (rviz, Foxglove, or th
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import torch
 
 from ..method.geometry import warp
 from ..sample import Sample, collate
+from .atomic import atomic_path
 
 TILE = 16        # checkerboard cell, pixels at the training resolution
 UPSCALE = 2      # the picture is this much larger than the training resolution (readable labels)
@@ -88,8 +91,6 @@ def compose_overlay(imgs: torch.Tensor, depth: dict[int, torch.Tensor], K: torch
 
 def write_png(path, rgb: np.ndarray) -> None:
     """The picture as PNG, written atomically (a crash never leaves a half-written image)."""
-    from .atomic import atomic_path
-
     ok, data = cv2.imencode('.png', cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise ValueError('overlay: PNG encoding failed')
@@ -101,8 +102,6 @@ def write_overlays(out_dir, model, sample: Sample, start: dict[str, np.ndarray],
                    cameras: list, device: torch.device) -> list[str]:
     """overlay_before.png (the run's first extrinsics) and overlay_after.png (its result) for one
     sample, both with the final depth network: the two pictures differ in the extrinsics only."""
-    from pathlib import Path
-
     names = [c.name for c in cameras]
     pairs = overlay_pairs(names, {c.name: list(c.neighbors) for c in cameras})
     written = []

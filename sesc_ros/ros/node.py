@@ -154,14 +154,18 @@ class CalibratorNode(Node):
         for name, prep in self.preparers.items():
             pipeline.set_intrinsics(name, prep.K)
         self.pipeline = pipeline  # samples are buffered from here on
+        checkpoint = self.cfg.node.load_on_start
         if background:  # building the networks takes about a second; the executor must keep draining DDS
-            threading.Thread(target=self._first_start, name='sesc-trainer-start', daemon=True).start()
+            threading.Thread(target=self._first_start, args=(checkpoint,), name='sesc-trainer-start',
+                             daemon=True).start()
         else:  # in __init__: a bad checkpoint is the constructor's error, as any bad parameter
-            self._first_start(raise_errors=True)
+            self._first_start(checkpoint, raise_errors=True)
 
-    def _first_start(self, raise_errors: bool = False) -> None:
+    def _first_start(self, checkpoint: str = '', raise_errors: bool = False) -> None:
+        """Build and start the trainer (from ``checkpoint`` when given); a failure is the
+        constructor's error with ``raise_errors``, else ERROR on /diagnostics with the node up."""
         try:
-            self._start_trainer(self.cfg.node.load_on_start)
+            self._start_trainer(checkpoint)
         except Exception as exc:  # e.g. a checkpoint of another rig: say so on /diagnostics and the log
             if raise_errors:
                 raise
@@ -340,11 +344,7 @@ class CalibratorNode(Node):
 
         def restart() -> None:  # stopping waits for the step in flight: never on the executor
             old.stop()
-            try:
-                self._start_trainer()
-            except Exception as exc:  # reported on /diagnostics as ERROR; the node stays up
-                self.start_error = f'{type(exc).__name__}: {exc}'
-                self.get_logger().error(f'the trainer did not restart: {self.start_error}')
+            self._first_start()
 
         threading.Thread(target=restart, name='sesc-trainer-restart', daemon=True).start()
         response.success, response.message = True, ('calibration restarting from the prior (buffered samples '
