@@ -139,6 +139,11 @@ def describe_rotation_fit(fit: dict[str, dict]) -> str:
             lines.append(f'  {"":<14} the data limit (1 sigma) pitch {std["pitch"]:.3f} / yaw {std["yaw"]:.3f} / roll '
                          f'{std["roll"]:.3f} deg' + (f'; UNDETERMINED: {", ".join(v["undetermined"])}'
                                                      if v['undetermined'] else ''))
+        if v.get('change_fit_kept_deg'):  # the MAP update: of the fit's change, what was kept
+            change = v['change_fit_kept_deg']
+            lines.append(f'  {"":<14} change fitted -> kept (deg): '
+                         + ', '.join(f'{a} {f:+.3f} -> {k:+.3f}' for a, (f, k) in change.items())
+                         + f'  (start known to {v["prior_sigma_deg"]:g} deg)')
     return '\n'.join(lines)
 
 

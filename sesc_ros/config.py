@@ -45,6 +45,9 @@ class IngestConfig:
                                            # instead of calibrating from what it holds (--strict)
     prior_file: str = ''                   # start from this calibration.yaml / results folder instead
                                            # (e.g. the rig's last calibration; the live node's only prior)
+    prior_sigma_deg: float = 2.0           # how far a prior's rotations may be off, 1 sigma per axis: stage 2
+                                           # keeps the start where its ego-motion determines an axis less
+                                           # well than this (a camera without a prior: 30 deg)
     max_buffer_mb: float = 512.0           # live node: sample-buffer ceiling
     buffer_policy: str = 'informative'     # live node, when full: informative (keep the turns) | fifo
     lever_arm: bool = True                 # scale each camera's translation by the distance it travels
@@ -184,6 +187,8 @@ class Config:
             raise ConfigError(f'ingest.buffer_policy: informative or fifo, got {self.ingest.buffer_policy!r}')
         if self.node.publish_rate_hz <= 0:
             raise ConfigError('node.publish_rate_hz: must be positive')
+        if self.ingest.prior_sigma_deg <= 0:
+            raise ConfigError('ingest.prior_sigma_deg: must be positive')
         if not 0 < self.node.gil_switch_ms <= 100:
             raise ConfigError(f'node.gil_switch_ms: in (0, 100], got {self.node.gil_switch_ms}')
         for where, value in _numbers(self):

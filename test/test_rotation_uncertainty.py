@@ -11,6 +11,7 @@ from sesc_ros.method.rotation_uncertainty import (
     AXES,
     normal_equations,
     residual_jacobian,
+    rotation_information,
     rotation_std_floor_deg,
     undetermined,
 )
@@ -39,10 +40,17 @@ def _drive(turning: bool, seed: int, n: int = 300, rot_noise_deg: float = 0.03, 
     return E, P
 
 
-def _std(E, P):
+def _rt(E, P):
     R = torch.stack([torch.eye(3, dtype=torch.float64), E[:3, :3]])
-    t = eliminate_translation(R, P, 0, torch.stack([torch.zeros(3, dtype=torch.float64), E[:3, 3]]))
-    return rotation_std_floor_deg(R, t, P, 0)[1]
+    return R, eliminate_translation(R, P, 0, torch.stack([torch.zeros(3, dtype=torch.float64), E[:3, 3]]))
+
+
+def _std(E, P):
+    return rotation_std_floor_deg(*_rt(E, P), P, 0)[1]
+
+
+def _information(E, P):
+    return rotation_information(*_rt(E, P), P, 0)[1]
 
 
 def test_straight_driving_leaves_the_rotation_about_the_travel_direction_undetermined():
@@ -51,7 +59,8 @@ def test_straight_driving_leaves_the_rotation_about_the_travel_direction_undeter
     assert set(straight) == set(AXES)
     assert max(turning.values()) < 0.15, turning  # 300 turning frames pin every axis
     assert straight['roll'] > 20 * turning['roll'], (straight, turning)
-    assert 'roll' in undetermined(straight) and not undetermined(turning)
+    assert undetermined(_information(*_drive(False, 0))) == ['roll']
+    assert not undetermined(_information(*_drive(True, 0)))
 
 
 def test_true_error_of_the_gauss_newton_fit_lies_within_two_sigma():

@@ -73,20 +73,36 @@ class ConvergenceMonitor:
         return q
 
 
+def _undetermined(q: Quality, names: set[str] | None = None) -> list[str]:
+    """'camera axis, axis' for each camera (of ``names``) whose rotation stage 2 found undetermined."""
+    return [f'{n} {"/".join(v["undetermined"])}' for n, v in q.rotation_fit.items()
+            if v.get('undetermined') and (names is None or n in names)]
+
+
 def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name: str,
-                        min_speed: float) -> tuple[bool, str]:
-    """Converged only when the curriculum is done, the estimate is still and the drive excited it."""
+                        min_speed: float, overlapping: set[str] | None = None) -> tuple[bool, str]:
+    """Converged only when the curriculum is done, the estimate is still and the drive excited it.
+
+    ``overlapping``: cameras that share a view with another (the spatial term constrains their
+    rotation fully); a camera outside it whose rotation the ego-motion left undetermined in stage
+    2 is never "converged": nothing else determines that axis."""
     if global_step == 0:
         return False, 'not started'
     if q.mean_speed < min_speed:
         return False, 'vehicle (nearly) stopped: no supervision'
     if q.turning_fraction < 0.1:
+        free = _undetermined(q)
         return False, ('straight-line driving only: roll about the direction of travel and translation '
-                       'are unobservable')
+                       'are unobservable' + (f' (stage 2: {", ".join(free)} undetermined)' if free else '')
+                       + '; drive turns in both directions')
     if not finished:
         return False, f'curriculum running (stage {stage_name})'
     rot = max(q.rot_change_deg.values(), default=math.inf)
     trans = max(q.trans_change_m.values(), default=math.inf)
     if rot > 0.05 or trans > 0.01:
         return False, f'still moving: {rot:.3f} deg / {trans:.4f} m over the last window'
+    free = _undetermined(q, set(q.rotation_fit) - (overlapping or set()))
+    if free:
+        return False, (f'undetermined: {", ".join(free)} (no overlap with another camera, and too little '
+                       'turning for the ego-motion); drive turns in both directions')
     return True, 'curriculum complete, parameters stable, motion sufficiently exciting'

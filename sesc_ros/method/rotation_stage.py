@@ -11,13 +11,26 @@ from torch import Tensor
 
 from ..config import TrainConfig
 from ..sample import Sample, collate
-from .geometry import make_transform
+from .geometry import euler_to_matrix, make_transform, matrix_to_axis_angle, matrix_to_euler
 from .losses.pose_consistency import eliminate_translation, pose_consistency_loss, rotation_fit, yaw_gain
 from .model import SescModel
-from .rotation_uncertainty import rotation_std_floor_deg, undetermined
+from .rotation_uncertainty import (
+    AXES,
+    map_rotation,
+    rotation_information,
+    std_deg,
+    undetermined,
+    with_systematic_error,
+)
 
 MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
-MIN_EGO_ROTATION_DEG = 0.1  # guard: RMS ego-rotation per frame below which roll is undetermined
+NO_PRIOR_SIGMA_DEG = 30.0  # the start's uncertainty without a prior (the facing direction alone)
+# The pose net's ego-motion is biased, not just noisy: stage 2's error on the simulated drives was
+# 1.1 deg (ddad6 bench drive, mean), 1.6 deg (demo), 1.3 deg (straight highway stereo from an exact
+# start), against information floors of a few hundredths (docs/benchmarks.md). The MAP update
+# counts this much error per axis that more samples do not average away.
+SYSTEMATIC_DEG = 1.0
+MIN_ODOMETRY_TURN_DEG = 0.1  # guard: the yaw-gain test needs this much odometry turning per frame (RMS)
 BLIND_POSE_NET_RATIO = 0.5  # guard: pose net follows less than this share of the odometry's yaw
 MAX_DIRECTION_RES_DEG = 20.0  # guard: direction-of-travel residual that no rigid rig leaves
 
@@ -33,7 +46,10 @@ def signed_yaw(s: Sample, ref: int) -> tuple[float, float]:
 class RotationStage:
     """Holds stage 2's ego-motion cache, the rotations it started from, and the guard's verdict."""
 
-    def __init__(self) -> None:
+    def __init__(self, prior_sigma_deg: dict[str, float] | None = None) -> None:
+        # each camera's start, 1 sigma per axis: the MAP update keeps what the ego-motion
+        # determines less well than this (NO_PRIOR_SIGMA_DEG for a camera without a prior)
+        self.prior_sigma_deg = dict(prior_sigma_deg or {})
         self.motion: Tensor | None = None        # (M, N, 2, 4, 4) ego-motion of the samples, float64
         self.fit_start: Tensor | None = None     # rig rotations when stage 2 began (the guard's fallback)
         self.odometry_yaw: Tensor | None = None  # (M, 2) signed yaw turned to frames t-1 / t+1
@@ -76,14 +92,16 @@ class RotationStage:
         return pose_consistency_loss(make_transform(R, t), P, ref, tc.pose_rot_weight, tc.pose_trans_weight)
 
     def guard(self, model: SescModel, enabled: bool) -> None:
-        """End of stage 2: keep the starting rotations where the ego-motion cannot determine them.
+        """End of stage 2: keep of the fit only what the ego-motion determined.
 
-        The fit always lowers the loss, even on an untrained pose net (seen: a stereo rig went
-        1.8 -> 14.6 deg after 5 stage-1 steps; its ego-motion barely rotates, so roll about the
-        direction of travel is free). All cameras keep their start when the reference's
-        ego-rotation follows less than half of the odometry's turning with one consistent axis
-        (``yaw_gain``: the net is blind to turning, or has the odometry's angle but not the axis) or
-        is below MIN_EGO_ROTATION_DEG per frame (nothing determines roll); a camera keeps its start when
+        Per camera and axis, the fit's change from the start is weighed against the start's
+        uncertainty by the information the ego-motion carries (a MAP update,
+        rotation_uncertainty.map_rotation): on straight driving the roll about the direction of
+        travel stays at the start while pitch and yaw follow the direction of travel. Whole fits
+        are refused where the ego-motion itself is not to be trusted: every camera keeps its
+        start when the reference's ego-rotation follows less than half of the odometry's turning
+        with one consistent axis (``yaw_gain``: the net is blind to turning, or has the odometry's
+        angle but not the axis; its information would look fine); a camera keeps its start when
         its direction of travel misses the reference's by more than any rigid rig allows.
         """
         assert self.motion is not None, 'motion_cache first'
@@ -95,31 +113,52 @@ class RotationStage:
         yaw = self.odometry_yaw
         expected = math.degrees(float(yaw.square().mean().sqrt())) if yaw is not None else None
         gain = yaw_gain(P[:, ref, :, :3, :3], yaw) if expected is not None and expected > 0 else None
-        if expected is not None and expected >= MIN_EGO_ROTATION_DEG and gain < BLIND_POSE_NET_RATIO:
+        if expected is not None and expected >= MIN_ODOMETRY_TURN_DEG and gain < BLIND_POSE_NET_RATIO:
             rig_reason = (f'pose net follows {gain:.2f} of the odometry\'s {expected:.3f} deg/frame of turning: '
                           'not trained enough')
-        elif seen < MIN_EGO_ROTATION_DEG:
-            rig_reason = f'{seen:.3f} deg/frame of ego-rotation: too little turning to determine roll'
         else:
             rig_reason = ''
-        with torch.no_grad():  # what the ego-motion determined, per axis (before any start is kept)
-            R = rig.rotations()
-            std = rotation_std_floor_deg(R, eliminate_translation(R, P, ref, rig.translations().detach()), P, ref)
+        with torch.no_grad():  # what the ego-motion determined, per axis, at the fit
+            R_fit = rig.rotations()
+            t_fit = eliminate_translation(R_fit, P, ref, rig.translations().detach())
+            info = rotation_information(R_fit, t_fit, P, ref)
+            R_start = euler_to_matrix(self.fit_start) if self.fit_start is not None else None
         for i, name in enumerate(rig.others):
             k = rig.names.index(name)
             direction = math.degrees(float(dir_res[k]))
             reason = rig_reason or (f'direction of travel {direction:.1f} deg off: fits no rigid rig'
                                     if direction > MAX_DIRECTION_RES_DEG else '')
-            kept = bool(enabled and reason and self.fit_start is not None)
+            kept = bool(enabled and reason and R_start is not None)
+            floor = std_deg(info[k], information=True)
+            sigma = self.prior_sigma_deg.get(name, NO_PRIOR_SIGMA_DEG)
+            posterior = dict(floor)
+            change: dict[str, float] = {}
             if kept:
                 with torch.no_grad():
                     rig.euler[i] = self.fit_start[i]
+            elif enabled and R_start is not None:
+                with torch.no_grad():
+                    data = with_systematic_error(info[k], SYSTEMATIC_DEG)
+                    R_map, cov = map_rotation(R_start[i], R_fit[k], data, sigma)
+                    fit_delta = matrix_to_axis_angle(R_start[i].transpose(-1, -2) @ R_fit[k])
+                    kept_delta = matrix_to_axis_angle(R_start[i].transpose(-1, -2) @ R_map)
+                    rig.euler[i] = matrix_to_euler(R_map)
+                posterior = std_deg(cov)
+                change = {a: [round(math.degrees(float(f)), 4), round(math.degrees(float(m)), 4)]
+                          for a, f, m in zip(AXES, fit_delta, kept_delta, strict=True)}
+            free = undetermined(info[k])
             self.verdict[name] = {'rotation_residual_deg': round(math.degrees(float(rot_res[k])), 4),
                                   'rotation_residual_ratio': round(float(rot_res[k] / magnitude.clamp_min(1e-12)), 4),
                                   'direction_residual_deg': round(direction, 3),
                                   'ego_rotation_deg': round(seen, 4),
                                   'odometry_rotation_deg': round(expected, 4) if expected is not None else None,
                                   'yaw_gain': round(gain, 4) if gain is not None else None,
-                                  'kept_start': kept, 'reason': reason or 'ego-motion consistent',
-                                  'rotation_std_floor_deg': {a: round(v, 4) for a, v in std[k].items()},
-                                  'undetermined': undetermined(std[k])}
+                                  'kept_start': kept,
+                                  'reason': reason or ('ego-motion consistent' + (
+                                      f'; {", ".join(free)} kept near the start (undetermined)' if free else '')),
+                                  'rotation_std_floor_deg': {a: round(v, 4) for a, v in floor.items()},
+                                  'rotation_std_deg': {a: round(v, 4) for a, v in posterior.items()},
+                                  'prior_sigma_deg': sigma,
+                                  # per axis [deg]: the fit's change from the start, and the change kept
+                                  'change_fit_kept_deg': change,
+                                  'undetermined': free}

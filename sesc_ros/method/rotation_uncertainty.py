@@ -19,7 +19,7 @@ import math
 import torch
 from torch import Tensor
 
-from .geometry import axis_angle_to_matrix
+from .geometry import axis_angle_to_matrix, matrix_to_axis_angle
 
 AXES = ('pitch', 'yaw', 'roll')  # rotation about x (right), y (down), z (forward) of the reference camera
 FD_STEP = 1e-6                   # rad: central differences for the Jacobian (float64)
@@ -66,28 +66,85 @@ def normal_equations(r0: Tensor, J: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
     return (JtW @ J).sum(0), (JtW @ r0[..., None]).sum(0)[:, 0]
 
 
-def rotation_std_floor_deg(R: Tensor, t: Tensor, P: Tensor, ref_index: int) -> dict[int, dict[str, float]]:
-    """Per non-reference camera index: the standard deviation [deg] of its rotation about each
-    axis of the reference frame (``AXES``), from R (N, 3, 3), t (N, 3) and ego-motion P
-    (M, N, K, 4, 4), capped at ``MAX_STD_DEG`` (no information at all)."""
-    P = P.double()
-    R, t = R.double(), t.double()
-    out: dict[int, dict[str, float]] = {}
+def rotation_information(R: Tensor, t: Tensor, P: Tensor, ref_index: int) -> dict[int, Tensor]:
+    """Per non-reference camera index: the (3, 3) Gauss-Newton information of its rotation about
+    the axes of the reference frame (``AXES``), from R (N, 3, 3), t (N, 3) and ego-motion P
+    (M, N, K, 4, 4). Zero where the motion says nothing about an axis.
+
+    The Jacobian is evaluated on the predicted ego-motion, noise included (errors in variables):
+    the rotation rows' Jacobian is linear in the predicted ego-rotation and the translation rows'
+    in the predicted translation, so a net's noise alone adds about one unit of information per
+    residual row about every axis, as if the vehicle had turned (or drifted sideways) by the noise.
+    On straight driving that is all the "information" about roll there is, and a fit to it moved
+    an exact start by 1.3 deg (test_stage2_observability). That expected share is subtracted from
+    each kind's information (clamped to stay positive semi-definite)."""
+    P, R, t = P.double(), R.double(), t.double()
+    out: dict[int, Tensor] = {}
     with torch.no_grad():
         for i in range(R.shape[0]):
-            if i == ref_index:
-                continue
-            r0, J = residual_jacobian(R[i], P[:, i], P[:, ref_index], t[i])
-            H, _ = normal_equations(r0, J, residual_weights(r0))
-            try:
-                std = torch.linalg.inv(H).diagonal().clamp_min(0.0).sqrt()
-            except RuntimeError:  # exactly singular (no motion at all): no information
-                std = torch.full((3,), math.inf, dtype=H.dtype)
-            out[i] = {a: min(math.degrees(float(s)), MAX_STD_DEG) if math.isfinite(float(s)) else MAX_STD_DEG
-                      for a, s in zip(AXES, std, strict=True)}
+            if i != ref_index:
+                r0, J = residual_jacobian(R[i], P[:, i], P[:, ref_index], t[i])
+                w = residual_weights(r0)
+                H_rot = normal_equations(r0[:, :3], J[:, :3], w[:3])[0]
+                H_trans = normal_equations(r0[:, 3:], J[:, 3:], w[3:])[0]
+                noise = r0.shape[0] * torch.eye(3, dtype=H_rot.dtype, device=H_rot.device)
+                out[i] = _clamp_psd(H_rot - noise) + _clamp_psd(H_trans - noise)
     return out
 
 
-def undetermined(std: dict[str, float], bound_deg: float = UNDETERMINED_DEG) -> list[str]:
-    """The axes whose standard deviation exceeds ``bound_deg``."""
-    return [a for a in AXES if not std[a] <= bound_deg]
+def _clamp_psd(H: Tensor) -> Tensor:
+    """The nearest positive semi-definite matrix of a symmetric one (negative eigenvalues to zero)."""
+    vals, vecs = torch.linalg.eigh(0.5 * (H + H.transpose(-1, -2)))
+    return (vecs * vals.clamp_min(0.0)) @ vecs.transpose(-1, -2)
+
+
+def std_deg(cov_or_information: Tensor, information: bool = False) -> dict[str, float]:
+    """Per-axis standard deviation [deg] of a (3, 3) covariance, or of an information matrix
+    (inverted with the information of a ``MAX_STD_DEG`` prior added, so that an axis without any
+    information reads that cap, not a numerical accident), capped at ``MAX_STD_DEG``."""
+    cov = cov_or_information
+    if information:
+        H = cov_or_information.double()
+        cov = torch.linalg.inv(H + torch.eye(3, dtype=H.dtype, device=H.device) / math.radians(MAX_STD_DEG) ** 2)
+    std = cov.diagonal().clamp_min(0.0).sqrt()
+    return {a: min(math.degrees(float(s)), MAX_STD_DEG) if math.isfinite(float(s)) else MAX_STD_DEG
+            for a, s in zip(AXES, std, strict=True)}
+
+
+def rotation_std_floor_deg(R: Tensor, t: Tensor, P: Tensor, ref_index: int) -> dict[int, dict[str, float]]:
+    """Per non-reference camera index: the standard deviation [deg] of its rotation about each
+    axis of the reference frame that the ego-motion alone determines (see the module's caveat)."""
+    return {i: std_deg(H, information=True) for i, H in rotation_information(R, t, P, ref_index).items()}
+
+
+def with_systematic_error(information: Tensor, sigma_deg: float) -> Tensor:
+    """The information of the data once an error of ``sigma_deg`` per axis that no amount of data
+    averages away (the pose net's bias) is added to its covariance: ``(H^-1 + s^2 I)^-1``, taken
+    per eigen-direction so that a direction without information keeps none."""
+    vals, vecs = torch.linalg.eigh(0.5 * (information + information.transpose(-1, -2)).double())
+    vals = vals.clamp_min(0.0)
+    return (vecs * (vals / (1.0 + math.radians(sigma_deg) ** 2 * vals))) @ vecs.transpose(-1, -2)
+
+
+def map_rotation(R_start: Tensor, R_fit: Tensor, information: Tensor, prior_sigma_deg: float) -> tuple[Tensor, Tensor]:
+    """The rotation a MAP estimate keeps of a fit: the fit's change from the start, ``delta``
+    (R_fit = R_start exp([delta]), delta in the reference frame's axes), weighed against a start
+    known to ``prior_sigma_deg`` per axis: ``(H + Lambda)^-1 H delta``. An axis the data does not
+    determine (small H) stays at the start; a well-determined one moves all the way. Returns
+    (the rotation (3, 3), the posterior covariance (3, 3) in rad^2)."""
+    H = information.double()
+    prior = torch.eye(3, dtype=H.dtype, device=H.device) / math.radians(prior_sigma_deg) ** 2
+    cov = torch.linalg.inv(H + prior)
+    delta = matrix_to_axis_angle(R_start.double().transpose(-1, -2) @ R_fit.double())
+    return R_start.double() @ axis_angle_to_matrix(cov @ H @ delta), cov
+
+
+def undetermined(information: Tensor, bound_deg: float = UNDETERMINED_DEG) -> list[str]:
+    """The axes nearest to the directions of rotation that the information leaves with a
+    standard deviation above ``bound_deg`` (its eigen-directions: on straight driving the one
+    free direction is the direction of travel, which a tilted camera sees a few degrees off its
+    own z; the marginal of a neighbouring axis inherits some of it, but that axis is determined)."""
+    vals, vecs = torch.linalg.eigh(0.5 * (information + information.transpose(-1, -2)).double())
+    free = {AXES[int(vecs[:, j].abs().argmax())] for j in range(3)
+            if not float(vals[j]) > 1.0 / math.radians(bound_deg) ** 2}
+    return [a for a in AXES if a in free]

@@ -69,7 +69,7 @@ class Trainer:
         self.optimizer: torch.optim.Optimizer | None = None
         self.ddp: torch.nn.Module | None = None  # DistributedDataParallel over the model, per stage
         self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
-        self.stage2 = RotationStage()
+        self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in names if prior is not None and n in prior})
         self.depth_cache = FrozenDepthCache()
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
@@ -77,6 +77,8 @@ class Trainer:
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
         self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
         self._lock = threading.Lock()
+        nb = self.model.neighbors  # cameras in a spatial pair: their rotation is fully constrained by it
+        self._overlapping = {names[c] for c, ns in enumerate(nb) if ns} | {names[n] for ns in nb for n in ns}
         self._snapshot = self._make_snapshot({}, 0.0)
         if cfg.train.init_checkpoint:
             self.load_networks(resolve_data_path(cfg.train.init_checkpoint))
@@ -280,7 +282,7 @@ class Trainer:
         q = self.monitor.quality()
         q.rotation_fit = {n: dict(v) for n, v in self.stage2.verdict.items()}
         q.converged, q.reason = convergence_verdict(q, self.global_step, self.finished, self.stage.name,
-                                                    self.cfg.ingest.min_speed)
+                                                    self.cfg.ingest.min_speed, self._overlapping)
         return q
 
     def _make_snapshot(self, losses: dict[str, float], dt: float) -> Snapshot:

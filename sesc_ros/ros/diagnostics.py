@@ -88,6 +88,8 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
         if 'rotation_std_floor_deg' in fit:  # after stage 2: what its ego-motion could determine, 1 sigma
             floor = fit['rotation_std_floor_deg']
             cam_values['rotation_std_floor_deg'] = ' '.join(f'{a}={v:.3f}' for a, v in floor.items())
+            if 'rotation_std_deg' in fit:  # with the start's uncertainty (the MAP update's posterior)
+                cam_values['rotation_std_deg'] = ' '.join(f'{a}={v:.3f}' for a, v in fit['rotation_std_deg'].items())
             if fit['undetermined']:
                 cam_values['undetermined'] = ' '.join(fit['undetermined'])
         if age > stale_s:

@@ -1,0 +1,93 @@
+"""Error against step and time of stages 3-4 under schedule variants, from one shared start.
+
+    .venv/bin/python scripts/stage_schedule.py BAG CONFIG [--variant NAME:KEY=VALUE,KEY=VALUE ...]
+                                              [--json OUT.json] [--cache START.pt]
+
+Stages 1 and 2 run once with the config (their state is kept in ``--cache``, default
+``<BAG>/after_stage2.pt``, and reused on the next call); each variant then continues from that
+state with its ``--set``-style overrides (e.g. ``train.stages.extrinsics.lr_extrinsics=3e-3``)
+and runs stages 3-4 to their end, recording the mean errors against the bag's ground_truth.yaml
+every 25 steps. The figures behind docs/benchmarks.md's stage-3 schedule section.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+from sesc_ros.calibrate import choose_prior, ground_truth_for, ingest_bag
+from sesc_ros.config import load_config
+from sesc_ros.method.trainer import Trainer
+from sesc_ros.outputs.evaluation import extrinsic_errors, mean_errors
+from sesc_ros.outputs.groundtruth import read_ground_truth
+
+EVERY = 25
+
+
+def _errors(trainer: Trainer, gt, reference: str) -> tuple[float, float]:
+    return mean_errors(extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), reference))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument('bag')
+    ap.add_argument('config')
+    ap.add_argument('--variant', action='append', default=[],
+                    help='NAME:KEY=VALUE,KEY=VALUE (config overrides for stages 3-4); "base:" = the config')
+    ap.add_argument('--cache', default='')
+    ap.add_argument('--json', default='')
+    args = ap.parse_args()
+    bag = Path(args.bag)
+    cfg = load_config(args.config)
+    ing = ingest_bag(bag, cfg, progress=False)
+    gt = ground_truth_for(read_ground_truth(bag / 'ground_truth.yaml'), ing.cams)
+    names = [c.name for c in ing.cfg.cameras]
+    prior = choose_prior(ing, names, True)
+    ref = ing.cfg.reference_name
+    cache = Path(args.cache) if args.cache else bag / 'after_stage2.pt'
+    if not cache.exists():
+        trainer = Trainer(ing.cfg, names, ing.samples, prior=prior)
+        t0 = time.perf_counter()
+        while trainer.stage.name in ('monodepth', 'rotation') and not trainer.finished:
+            trainer.step()
+        print(f'stages 1-2: {trainer.global_step} steps, {time.perf_counter() - t0:.0f} s, '
+              f'error {_errors(trainer, gt, ref)}', flush=True)
+        trainer.save_checkpoint(cache)
+    results = {}
+    for spec in args.variant or ['base:']:
+        name, _, sets = spec.partition(':')
+        overrides = [s for s in sets.split(',') if s]
+        vcfg = replace(ing.cfg, train=load_config(args.config, overrides).train)  # cameras as resolved
+        trainer = Trainer(vcfg, names, ing.samples, prior=prior)
+        trainer.load_checkpoint(cache)
+        start = trainer.global_step
+        curve = [(0, 0.0, trainer.stage.name, *_errors(trainer, gt, ref))]
+        t0 = time.perf_counter()
+        while not trainer.finished:
+            stage = trainer.stage.name
+            trainer.step()
+            if (trainer.global_step - start) % EVERY == 0 or trainer.finished:
+                curve.append((trainer.global_step - start, round(time.perf_counter() - t0, 1), stage,
+                              *_errors(trainer, gt, ref)))
+        seconds = time.perf_counter() - t0
+        final = extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), ref)
+        results[name] = {'overrides': overrides, 'seconds': seconds, 'steps': trainer.global_step - start,
+                         'stage_ends': trainer.stage_ends[-2:], 'curve': curve,
+                         'final': [(e.name, e.translation_m, e.rotation_deg) for e in final],
+                         'threads': torch.get_num_threads()}
+        m, d = curve[-1][3:]
+        print(f'{name:<16} {trainer.global_step - start:5d} steps {seconds:6.0f} s  final {m:.4f} m {d:.3f} deg  '
+              + ' '.join(f'{e["stage"]}:{e["steps"]}' for e in trainer.stage_ends[-2:]), flush=True)
+        marks = [p for p in curve if p[0] % 200 == 0]
+        print('    ' + '  '.join(f'{p[0]}:{p[3]:.4f}/{p[4]:.3f}' for p in marks), flush=True)
+        if args.json:
+            Path(args.json).write_text(json.dumps(results, indent=1))
+
+
+if __name__ == '__main__':
+    main()
