@@ -214,3 +214,25 @@ def test_frozen_depth_is_cached_per_sample_equal_to_the_net_and_bounded(tiny_con
         if tr.stage.name == 'extrinsics':
             assert len(tr.depth_cache) >= 1
     assert len(tr.depth_cache) == 0
+
+
+def test_early_stop_averages_out_the_optimisers_noise_but_not_a_drift():
+    """A stationary estimate that jitters step to step (Adam's noise: 2 mm, 0.05 deg) has stopped;
+    one that still travels 5 mm per window has not. The step-to-step change says the opposite of
+    the first (it was the old test: stages whose error had long stopped falling ran to their cap)."""
+    from sesc_ros.method.convergence import ConvergenceMonitor
+    from sesc_ros.method.curriculum import STAGES
+    from sesc_ros.transforms import small_perturbation
+
+    stage = STAGES[2]  # extrinsics: tol 0.02 deg / 2 mm
+    rng = np.random.default_rng(0)
+    for travel_m, converged in ((0.0, True), (0.0001, False)):  # per step
+        mon = ConvergenceMonitor(50)
+        for k in range(100):
+            E = small_perturbation(rng, 0.05, 0.002) @ np.eye(4)
+            E[0, 3] += travel_m * k
+            mon.record({'cam': E}, 0.0)
+        rot, trans = mon.window_change()
+        assert mon.stage_converged(stage, 400) == converged, (travel_m, mon.drift())
+        if converged:
+            assert trans['cam'] > stage.settings.tol_m or rot['cam'] > stage.settings.tol_deg  # the old test: "moving"

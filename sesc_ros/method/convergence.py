@@ -18,12 +18,15 @@ class ConvergenceMonitor:
     """Keeps the last ``window`` steps; says whether a stage may stop and whether "converged" holds."""
 
     def __init__(self, window: int) -> None:
+        self.window = window
         self.history: collections.deque = collections.deque(maxlen=window + 1)  # extrinsics per step
+        self.stage_history: collections.deque = collections.deque(maxlen=2 * window)  # for the early stop
         self.loss_history: collections.deque = collections.deque(maxlen=window)
         self.motion_history: collections.deque = collections.deque(maxlen=window)  # (speed, yaw rate)
 
     def record(self, extrinsics: dict[str, np.ndarray], loss: float) -> None:
         self.history.append(extrinsics)
+        self.stage_history.append(extrinsics)
         self.loss_history.append(loss)
 
     def record_motion(self, samples) -> None:
@@ -32,6 +35,7 @@ class ConvergenceMonitor:
     def clear_window(self) -> None:
         """A new stage starts a new window (motion is kept: it describes the data, not the stage)."""
         self.history.clear()
+        self.stage_history.clear()
         self.loss_history.clear()
 
     def window_change(self) -> tuple[dict[str, float], dict[str, float]]:
@@ -43,13 +47,33 @@ class ConvergenceMonitor:
         trans = {n: float(np.linalg.norm(a[n][:3, 3] - b[n][:3, 3])) for n in b}
         return rot, trans
 
+    def drift(self) -> tuple[dict[str, float], dict[str, float]]:
+        """Rotation [deg] and translation [m] of each camera's mean pose over the last ``window``
+        steps against its mean over the ``window`` before: how far the estimate travels per window
+        once the step-to-step noise of a stochastic optimiser is averaged out."""
+        if len(self.stage_history) < 2 * self.window:
+            return {}, {}
+        steps = list(self.stage_history)
+        early, late = steps[:self.window], steps[self.window:]
+        rot, trans = {}, {}
+        for n in steps[-1]:
+            (Ra, ta), (Rb, tb) = _mean_pose([h[n] for h in early]), _mean_pose([h[n] for h in late])
+            rot[n], trans[n] = rotation_angle_deg(Ra, Rb), float(np.linalg.norm(ta - tb))
+        return rot, trans
+
     def stage_converged(self, stage: Stage, stage_step: int) -> bool:
+        """A stage that trains the extrinsics may stop once, after its minimum, the mean pose of
+        every camera moved less than tol_deg / tol_m from one window to the next. (The change from
+        the window's first step to its last, the earlier test, measured the optimiser's noise: a
+        stage whose error had long stopped falling ran to its cap.)"""
         s = stage.settings
         if not stage.train_extrinsics or not (s.tol_deg or s.tol_m):
             return False
-        if stage_step < max(s.min_steps, self.history.maxlen or 1):
+        if stage_step < max(s.min_steps, 2 * self.window):
             return False
-        rot, trans = self.window_change()
+        rot, trans = self.drift()
+        if not rot:
+            return False
         return (not s.tol_deg or max(rot.values()) < s.tol_deg) and (not s.tol_m or max(trans.values()) < s.tol_m)
 
     def quality(self) -> Quality:
@@ -71,6 +95,14 @@ class ConvergenceMonitor:
             q.mean_speed = float(np.abs(m[:, 0]).mean())
             q.turning_fraction = float((np.abs(m[:, 1]) > TURNING_YAW_RATE).mean())
         return q
+
+
+def _mean_pose(poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The chordal mean rotation (the nearest rotation to the mean matrix) and the mean translation."""
+    stack = np.stack(poses)
+    U, _, Vt = np.linalg.svd(stack[:, :3, :3].mean(0))
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return R, stack[:, :3, 3].mean(0)
 
 
 def _undetermined(q: Quality, names: set[str] | None = None) -> list[str]:

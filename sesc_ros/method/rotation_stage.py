@@ -131,14 +131,15 @@ class RotationStage:
             kept = bool(enabled and reason and R_start is not None)
             floor = std_deg(info[k], information=True)
             sigma = self.prior_sigma_deg.get(name, NO_PRIOR_SIGMA_DEG)
-            posterior = dict(floor)
-            change: dict[str, float] = {}
+            data = with_systematic_error(info[k], SYSTEMATIC_DEG)
+            # the rotation's uncertainty: the start's where it is kept, the data's without the guard
+            posterior = dict.fromkeys(AXES, sigma) if kept else std_deg(data, information=True)
+            change: dict[str, list[float]] = {}
             if kept:
                 with torch.no_grad():
                     rig.euler[i] = self.fit_start[i]
             elif enabled and R_start is not None:
                 with torch.no_grad():
-                    data = with_systematic_error(info[k], SYSTEMATIC_DEG)
                     R_map, cov = map_rotation(R_start[i], R_fit[k], data, sigma)
                     fit_delta = matrix_to_axis_angle(R_start[i].transpose(-1, -2) @ R_fit[k])
                     kept_delta = matrix_to_axis_angle(R_start[i].transpose(-1, -2) @ R_map)

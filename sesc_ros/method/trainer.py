@@ -141,11 +141,11 @@ class Trainer:
 
     def _stage_end(self, stage: Stage, converged: bool) -> dict:
         """Why and when a stage ended: its cap, or its convergence test before the cap."""
-        rot, trans = self.monitor.window_change()
+        rot, trans = self.monitor.drift()
         s = stage.settings
         if converged:
-            reason = (f'converged early: change over the last {self.cfg.train.window} steps '
-                      f'{max(rot.values()):.4f} deg / {max(trans.values()):.5f} m below tol '
+            reason = (f'converged early: mean pose moved {max(rot.values()):.4f} deg / {max(trans.values()):.5f} m '
+                      f'between the last two windows of {self.cfg.train.window} steps, below tol '
                       f'{s.tol_deg or "-"} deg / {s.tol_m or "-"} m')
         else:
             reason = f'cap of {s.steps} steps reached'
