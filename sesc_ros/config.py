@@ -47,7 +47,7 @@ class IngestConfig:
                                            # (e.g. the rig's last calibration; the live node's only prior)
     prior_sigma_deg: float = 2.0           # how far a prior's rotations may be off, 1 sigma per axis: stage 2
                                            # keeps the start where its ego-motion determines an axis less
-                                           # well than this (a camera without a prior: 30 deg)
+                                           # well than this (a camera without a prior: 90 deg)
     max_buffer_mb: float = 512.0           # live node: sample-buffer ceiling
     buffer_policy: str = 'informative'     # live node, when full: informative (keep the turns) | fifo
     lever_arm: bool = True                 # scale each camera's translation by the distance it travels

@@ -4,6 +4,9 @@ The reference (test/data/fixed_seed_reference.json) was recorded with ``python t
 --write`` before the package layout moved (issue 12), which matched it to the last bit. The batched
 view-synthesis losses (issue 19) sum the same per-pixel values in another order: the first step of
 each stage still matches exactly, later ones within float rounding carried through the optimiser.
+Re-recorded in session 8 when stage 2 began to keep only what its ego-motion determines (a MAP
+update, issue 15): stages 1-2 and the photometric terms matched the old reference within these
+tolerances, the pose-consistency terms of stages 3-4 did not (a deliberately different rig).
 """
 
 import json

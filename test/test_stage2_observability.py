@@ -57,7 +57,7 @@ def test_straight_drive_keeps_an_exact_start_and_names_roll_undetermined(tiny_co
     for name, v in trainer.rotation_fit.items():
         assert 'roll' in v['undetermined'], (name, v)
         assert 'pitch' not in v['undetermined'] and 'yaw' not in v['undetermined'], (name, v)
-        assert 'roll kept near the start' in v['reason'], v['reason']
+        assert 'undetermined: roll' in v['reason'], v['reason']
         assert v['rotation_std_deg']['roll'] <= v['prior_sigma_deg'] + 1e-9  # the prior bounds it
 
 

@@ -24,7 +24,7 @@ from .rotation_uncertainty import (
 )
 
 MAX_MOTION_SAMPLES = 4096  # stage 2 optimises over at most this many samples' ego-motion
-NO_PRIOR_SIGMA_DEG = 30.0  # the start's uncertainty without a prior (the facing direction alone)
+NO_PRIOR_SIGMA_DEG = 90.0  # the start's uncertainty without a prior: the facing direction, to a quarter turn
 # The pose net's ego-motion is biased, not just noisy: stage 2's error on the simulated drives was
 # 1.1 deg (ddad6 bench drive, mean), 1.6 deg (demo), 1.3 deg (straight highway stereo from an exact
 # start), against information floors of a few hundredths (docs/benchmarks.md). The MAP update
@@ -155,8 +155,8 @@ class RotationStage:
                                   'odometry_rotation_deg': round(expected, 4) if expected is not None else None,
                                   'yaw_gain': round(gain, 4) if gain is not None else None,
                                   'kept_start': kept,
-                                  'reason': reason or ('ego-motion consistent' + (
-                                      f'; {", ".join(free)} kept near the start (undetermined)' if free else '')),
+                                  'reason': reason or 'ego-motion consistent' + (
+                                      f'; undetermined: {", ".join(free)} (weighed against the start)' if free else ''),
                                   'rotation_std_floor_deg': {a: round(v, 4) for a, v in floor.items()},
                                   'rotation_std_deg': {a: round(v, 4) for a, v in posterior.items()},
                                   'prior_sigma_deg': sigma,
