@@ -19,14 +19,14 @@ class ConvergenceMonitor:
 
     def __init__(self, window: int) -> None:
         self.window = window
-        self.history: collections.deque = collections.deque(maxlen=window + 1)  # extrinsics per step
-        self.stage_history: collections.deque = collections.deque(maxlen=2 * window)  # for the early stop
+        # extrinsics per step: the last window + 1 for the change and spread signals, two windows
+        # for the early stop's drift (one deque, so that a checkpoint restores both)
+        self.history: collections.deque = collections.deque(maxlen=2 * window + 1)
         self.loss_history: collections.deque = collections.deque(maxlen=window)
         self.motion_history: collections.deque = collections.deque(maxlen=window)  # (speed, yaw rate)
 
     def record(self, extrinsics: dict[str, np.ndarray], loss: float) -> None:
         self.history.append(extrinsics)
-        self.stage_history.append(extrinsics)
         self.loss_history.append(loss)
 
     def record_motion(self, samples) -> None:
@@ -35,14 +35,18 @@ class ConvergenceMonitor:
     def clear_window(self) -> None:
         """A new stage starts a new window (motion is kept: it describes the data, not the stage)."""
         self.history.clear()
-        self.stage_history.clear()
         self.loss_history.clear()
+
+    def _window(self) -> list[dict[str, np.ndarray]]:
+        """The extrinsics of the last ``window`` + 1 steps."""
+        return list(self.history)[-(self.window + 1):]
 
     def window_change(self) -> tuple[dict[str, float], dict[str, float]]:
         """Rotation [deg] and translation [m] change of each camera from the window's first step to its last."""
-        if len(self.history) < 2:
+        window = self._window()
+        if len(window) < 2:
             return {}, {}
-        a, b = self.history[0], self.history[-1]
+        a, b = window[0], window[-1]
         rot = {n: rotation_angle_deg(a[n][:3, :3], b[n][:3, :3]) for n in b}
         trans = {n: float(np.linalg.norm(a[n][:3, 3] - b[n][:3, 3])) for n in b}
         return rot, trans
@@ -51,9 +55,9 @@ class ConvergenceMonitor:
         """Rotation [deg] and translation [m] of each camera's mean pose over the last ``window``
         steps against its mean over the ``window`` before: how far the estimate travels per window
         once the step-to-step noise of a stochastic optimiser is averaged out."""
-        if len(self.stage_history) < 2 * self.window:
+        steps = list(self.history)[-2 * self.window:]
+        if len(steps) < 2 * self.window:
             return {}, {}
-        steps = list(self.stage_history)
         early, late = steps[:self.window], steps[self.window:]
         rot, trans = {}, {}
         for n in steps[-1]:
@@ -80,12 +84,13 @@ class ConvergenceMonitor:
         """The window's signals; the caller adds the verdict."""
         q = Quality()
         q.rot_change_deg, q.trans_change_m = self.window_change()
-        if len(self.history) >= 2:
-            last = self.history[-1]
+        window = self._window()
+        if len(window) >= 2:
+            last = window[-1]
             for n in last:
-                rots = [rotation_angle_deg(h[n][:3, :3], last[n][:3, :3]) for h in self.history]
+                rots = [rotation_angle_deg(h[n][:3, :3], last[n][:3, :3]) for h in window]
                 q.rot_spread_deg[n] = float(np.sqrt(np.mean(np.square(rots))))
-                q.trans_spread_m[n] = float(np.linalg.norm(np.std([h[n][:3, 3] for h in self.history], axis=0)))
+                q.trans_spread_m[n] = float(np.linalg.norm(np.std([h[n][:3, 3] for h in window], axis=0)))
         if len(self.loss_history) >= 4:
             y = np.asarray(self.loss_history)
             slope = np.polyfit(np.arange(len(y)), y, 1)[0]

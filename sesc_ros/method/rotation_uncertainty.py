@@ -92,10 +92,19 @@ def rotation_information(R: Tensor, t: Tensor, P: Tensor, ref_index: int) -> dic
     return out
 
 
+def _eigh(H: Tensor) -> tuple[Tensor, Tensor]:
+    """Eigenvalues (ascending) and eigenvectors (columns) of a matrix symmetrised, in float64."""
+    return torch.linalg.eigh(0.5 * (H + H.transpose(-1, -2)).double())
+
+
+def _from_eigen(vals: Tensor, vecs: Tensor) -> Tensor:
+    return (vecs * vals) @ vecs.transpose(-1, -2)
+
+
 def _clamp_psd(H: Tensor) -> Tensor:
     """The nearest positive semi-definite matrix of a symmetric one (negative eigenvalues to zero)."""
-    vals, vecs = torch.linalg.eigh(0.5 * (H + H.transpose(-1, -2)))
-    return (vecs * vals.clamp_min(0.0)) @ vecs.transpose(-1, -2)
+    vals, vecs = _eigh(H)
+    return _from_eigen(vals.clamp_min(0.0), vecs)
 
 
 def std_deg(cov_or_information: Tensor, information: bool = False) -> dict[str, float]:
@@ -121,9 +130,9 @@ def with_systematic_error(information: Tensor, sigma_deg: float) -> Tensor:
     """The information of the data once an error of ``sigma_deg`` per axis that no amount of data
     averages away (the pose net's bias) is added to its covariance: ``(H^-1 + s^2 I)^-1``, taken
     per eigen-direction so that a direction without information keeps none."""
-    vals, vecs = torch.linalg.eigh(0.5 * (information + information.transpose(-1, -2)).double())
+    vals, vecs = _eigh(information)
     vals = vals.clamp_min(0.0)
-    return (vecs * (vals / (1.0 + math.radians(sigma_deg) ** 2 * vals))) @ vecs.transpose(-1, -2)
+    return _from_eigen(vals / (1.0 + math.radians(sigma_deg) ** 2 * vals), vecs)
 
 
 def map_rotation(R_start: Tensor, R_fit: Tensor, information: Tensor, prior_sigma_deg: float) -> tuple[Tensor, Tensor]:
@@ -144,7 +153,7 @@ def undetermined(information: Tensor, bound_deg: float = UNDETERMINED_DEG) -> li
     standard deviation above ``bound_deg`` (its eigen-directions: on straight driving the one
     free direction is the direction of travel, which a tilted camera sees a few degrees off its
     own z; the marginal of a neighbouring axis inherits some of it, but that axis is determined)."""
-    vals, vecs = torch.linalg.eigh(0.5 * (information + information.transpose(-1, -2)).double())
+    vals, vecs = _eigh(information)
     free = {AXES[int(vecs[:, j].abs().argmax())] for j in range(3)
             if not float(vals[j]) > 1.0 / math.radians(bound_deg) ** 2}
     return [a for a in AXES if a in free]
