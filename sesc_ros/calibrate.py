@@ -226,7 +226,8 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
     start_extrinsics = trainer.snapshot().extrinsics  # for overlay_before.png
     if gt is not None:
         print(format_table(extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), ing.cfg.reference_name),
-                           'start (prior)' if prior else 'start (zero / backward init)'), file=sys.stderr)
+                           'start (prior)' if prior else 'start (cameras.<name>.position, facing)'
+                           if trainer.from_positions else 'start (zero / backward init)'), file=sys.stderr)
     bar = progress_bar(progress, total=total, initial=trainer.global_step, desc='calibrate', unit='step')
     t0 = time.perf_counter()
     interrupted, diverged = False, ''

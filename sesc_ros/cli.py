@@ -54,7 +54,10 @@ def _simulate(args: argparse.Namespace) -> int:
 def _load_cfg(args: argparse.Namespace):
     from .config import load_config
 
-    return load_config(args.config, args.set)
+    cfg = load_config(args.config, args.set)
+    if getattr(args, 'no_prior', False):  # no /tf_static at all: neither the start nor the lever arms
+        cfg.ingest.use_prior = False
+    return cfg
 
 
 def _calibrate(args: argparse.Namespace) -> int:
@@ -209,7 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument('--ground-truth', default=None,
                      help='ground-truth YAML (default: <bag>/ground_truth.yaml when it exists)')
     cal.add_argument('--resume', action='store_true', help='continue from <out>/checkpoint.pt')
-    cal.add_argument('--no-prior', action='store_true', help='ignore /tf_static; start from zero / (pi, 0, pi)')
+    cal.add_argument('--no-prior', action='store_true',
+                     help='ignore /tf_static (start and lever arms): start from cameras.<name>.position '
+                     'where given, else zero translation, facing from cameras.<name>.backward')
     cal.add_argument('--strict', action='store_true',
                      help='refuse a damaged bag (truncated, corrupt chunks, stale metadata) instead of '
                           'calibrating from the messages it still holds')

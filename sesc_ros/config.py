@@ -117,6 +117,9 @@ class TrainConfig:
                                            # for every rigid camera); off, or no yaw rate: the paper's pose net.
                                            # Not in a stage 1 from scratch: with its angle fixed, a new net
                                            # cannot learn which way it turns (it keeps one axis for both)
+    travel_lr_factor: float = 10.0         # stage 3's translation rate x this while a camera's translation start
+                                           # is unknown (no prior, no cameras.<name>.position): Adam moves a
+                                           # parameter about its rate per step, and 1e-3 does not travel metres
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see method/rotation_stage.py)
 

@@ -7,6 +7,9 @@ each stage still matches exactly, later ones within float rounding carried throu
 Re-recorded in session 8 when stage 2 began to keep only what its ego-motion determines (a MAP
 update, issue 15): stages 1-2 and the photometric terms matched the old reference within these
 tolerances, the pose-consistency terms of stages 3-4 did not (a deliberately different rig).
+Re-recorded in session 9 (issue 14): the tiny rig has no prior, so its stage 3 now moves the
+translations at the travel rate and stages 3-4 leave the pose-consistency translation term out;
+its stages 1-2 and the whole sample-bag run (a /tf_static prior) matched the old reference exactly.
 """
 
 import json

@@ -86,6 +86,9 @@ class SescModel(nn.Module):
         # the rotation's angle from the odometry (train.rotation_from_odometry); the trainer switches it
         # off while a stage 1 from scratch learns which way the net's rotation turns
         self.rotation_from_odometry = cfg.train.rotation_from_odometry
+        # the pose-consistency translation term's weight in the photometric stages (the trainer turns it
+        # off while a camera's translation start is unknown)
+        self.pose_trans_weight = cfg.train.pose_trans_weight
         # Per-camera translation bias in the pose output (metres before velocity scaling). A symmetric
         # rig (front/back, left/right) otherwise sits at a saddle where the shared net predicts one
         # constant direction for every camera; the bias lets each camera learn its mean direction of
@@ -223,7 +226,7 @@ class SescModel(nn.Module):
         if 'pose_consistency' in terms:
             with record_function('loss.pose_consistency'):
                 loss, parts = pose_consistency_loss(E, out.poses, self.ref_index, tc.pose_rot_weight,
-                                                tc.pose_trans_weight)
+                                                    self.pose_trans_weight)
             result['pose_consistency'] = loss.float()
             result.update({k: v.float() for k, v in parts.items()})
         if out.depth is None:

@@ -53,6 +53,7 @@ class RotationStage:
         self.motion: Tensor | None = None        # (M, N, 2, 4, 4) ego-motion of the samples, float64
         self.fit_start: Tensor | None = None     # rig rotations when stage 2 began (the guard's fallback)
         self.odometry_yaw: Tensor | None = None  # (M, 2) signed yaw turned to frames t-1 / t+1
+        self.odometry_sign: Tensor | None = None  # (M,) +1 driving forward, -1 reversing
         self.verdict: dict[str, dict] = {}       # the guard's verdict per camera
 
     def motion_cache(self, model: SescModel, source: Sequence[Sample], seed: int, device,
@@ -78,8 +79,11 @@ class RotationStage:
                     yaw += [signed_yaw(s, ref) for s in samples]
             self.motion = torch.cat(chunks)
             self.odometry_yaw = torch.tensor(yaw, dtype=torch.float64)
+            self.odometry_sign = torch.tensor([1.0 if source[int(i)].speed >= 0 else -1.0 for i in idx],
+                                              dtype=torch.float64)
             if gather is not None:
                 self.motion, self.odometry_yaw = gather(self.motion), gather(self.odometry_yaw)
+                self.odometry_sign = gather(self.odometry_sign)
         return self.motion
 
     def loss(self, model: SescModel, tc: TrainConfig) -> tuple[Tensor, dict[str, Tensor]]:

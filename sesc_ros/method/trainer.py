@@ -28,6 +28,7 @@ from .distributed import DistContext
 from .model import SescModel
 from .networks import select_device
 from .rig import LearnableRig
+from .rig_layout import OPTICAL_IN_BASE, configured_positions, reference_orientation, translations_from_positions
 from .rotation_stage import RotationStage
 from .snapshot import Quality, Snapshot
 from .step_guard import StepGuard
@@ -69,6 +70,20 @@ class Trainer:
         self.optimizer: torch.optim.Optimizer | None = None
         self.ddp: torch.nn.Module | None = None  # DistributedDataParallel over the model, per stage
         self.scheduler: torch.optim.lr_scheduler.LRScheduler | None = None
+        # cameras whose translation the start does not know: stage 3 lets their translations travel
+        # (train.travel_lr_factor), and the pose-consistency translation term is off in stages 3-4,
+        # since without lever arms it asks for every camera to travel the vehicle's distance, which
+        # holds only at zero offset (measured on the ddad6 drive from no prior: docs/benchmarks.md)
+        # ... unless the user gave every camera's position (cameras.<name>.position): those start there
+        self.positions = configured_positions(cfg)
+        no_prior = [n for n in self.rig.others if prior is None or n not in prior]
+        self.from_positions = no_prior if self.positions else []
+        self.unplaced = [n for n in no_prior if n not in self.from_positions]
+        self.reference_in_base: np.ndarray | None = None  # R_{ref <- base} stage 2 measured (positions only)
+        if self.from_positions:
+            self._place_from_positions(OPTICAL_IN_BASE)
+        if self.unplaced:
+            self.model.pose_trans_weight = 0.0
         self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in names if prior is not None and n in prior})
         self.depth_cache = FrozenDepthCache()
         self.monitor = ConvergenceMonitor(cfg.train.window)
@@ -122,6 +137,10 @@ class Trainer:
             groups.append({'params': list(m.pose_net.parameters()), 'lr': s.lr_nets})
             groups.append({'params': [m.pose_bias], 'lr': s.lr_nets * POSE_BIAS_LR_FACTOR})
         if stage.train_extrinsics:
+            travel = self.unplaced and self.cfg.train.travel_lr_factor != 1.0 and stage.name == 'extrinsics'
+            if travel:
+                rig_params = [p for p in rig_params if p is not m.rig.translation]
+                groups.append({'params': [m.rig.translation], 'lr': s.lr_extrinsics * self.cfg.train.travel_lr_factor})
             groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
         if learn_K:
             groups.append({'params': [m.intrinsics_delta], 'lr': self.cfg.train.lr_intrinsics})
@@ -152,9 +171,24 @@ class Trainer:
         return {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
                 'end_step': self.global_step, 'reason': reason}
 
+    def _place_from_positions(self, R_ref_base: np.ndarray) -> None:
+        """Translations of the cameras started from cameras.<name>.position: each camera's centre
+        at its position, at the rig's current rotations (after stage 2 turned them, again)."""
+        rig = self.rig
+        with torch.no_grad():
+            t = translations_from_positions(rig.rotations(), self.positions, rig.names, rig.reference, R_ref_base)
+            for n in self.from_positions:
+                rig.translation[rig.others.index(n)] = t[rig.names.index(n)].to(rig.translation)
+
     def _advance(self) -> None:
         if self.stage.full_batch_motion:
             self.stage2.guard(self.model, self.cfg.train.stage2_guard)
+            if self.from_positions and self.stage2.motion is not None:
+                st2 = self.stage2
+                self.reference_in_base = reference_orientation(st2.motion, st2.odometry_yaw, st2.odometry_sign,
+                                                               self.model.ref_index)
+                measured = self.reference_in_base is not None
+                self._place_from_positions(self.reference_in_base if measured else OPTICAL_IN_BASE)
         # Stage 2 keeps the rig's translations: the least-squares translations it optimises against
         # amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the rotations.
         self.stage2.motion = None
