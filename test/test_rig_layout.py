@@ -108,3 +108,13 @@ def test_no_prior_reads_no_tf_static_at_all():
     assert _load_cfg(args).ingest.use_prior is False
     args.no_prior = False
     assert _load_cfg(args).ingest.use_prior is True
+
+
+def test_the_start_says_where_the_translations_come_from(tiny_config):
+    tr = Trainer(tiny_config(_stereo(positions=False)), ['left', 'right'], [dummy_sample(2)])
+    assert 'right' in tr.start_note() and 'cameras.<name>.position' in tr.start_note()
+    tr = Trainer(tiny_config(_stereo(positions=True)), ['left', 'right'], [dummy_sample(2)])
+    assert tr.start_note().startswith('translations of right from cameras.<name>.position')
+    prior = {'left': np.eye(4), 'right': np.eye(4)}
+    tr = Trainer(tiny_config(_stereo(positions=False)), ['left', 'right'], [dummy_sample(2)], prior=prior)
+    assert tr.start_note() == ''

@@ -171,6 +171,17 @@ class Trainer:
         return {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
                 'end_step': self.global_step, 'reason': reason}
 
+    def start_note(self) -> str:
+        """How the translations start, when no prior gives them (empty when one does), for the log."""
+        if self.from_positions:
+            return (f'translations of {", ".join(self.from_positions)} from cameras.<name>.position '
+                    '(the reference camera\'s orientation measured after stage 2)')
+        if self.unplaced:
+            return (f'no prior and no cameras.<name>.position for {", ".join(self.unplaced)}: translations start at '
+                    f'zero and travel at {self.cfg.train.travel_lr_factor:g}x the rate in stage 3; half a metre '
+                    'arrives, metres across small overlaps may not: give the positions (README)')
+        return ''
+
     def _place_from_positions(self, R_ref_base: np.ndarray) -> None:
         """Translations of the cameras started from cameras.<name>.position: each camera's centre
         at its position, at the rig's current rotations (after stage 2 turned them, again)."""
