@@ -279,7 +279,8 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
                  'ingest_seconds': round(sum(d[2] for d in stats_of), 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step,
                  'stages': trainer.stage_ends, 'threads': torch.get_num_threads(),
-                 'bad_steps': trainer.guard.faults.as_dict(), 'world_size': dist.world_size}
+                 'bad_steps': trainer.guard.faults.as_dict(), 'world_size': dist.world_size,
+                 'translation_start': trainer.translation_starts()}
     if dist.enabled:
         data_used['drives_per_rank'] = [[str(b) for b in dist.share(bags, r)] for r in range(dist.world_size)]
     if dist.enabled:  # the ranks hold the same parameters: each says so in its own log

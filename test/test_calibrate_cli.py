@@ -81,3 +81,12 @@ def test_the_sample_bag_cut_at_half_calibrates_from_what_it_holds(tmp_path, caps
     assert not list(out.glob('.*.tmp'))  # results written whole (atomic writes leave no temporaries)
     assert main(['calibrate', str(bag), '--out', str(tmp_path / 'strict'), '--quiet', '--strict', *_sets(TINY)]) == 2
     assert 'damaged and --strict is set' in capsys.readouterr().err
+
+
+def test_report_says_where_the_translations_started(drives, tmp_path):
+    """--no-prior: zero translation, said in report.json; with the bag's /tf_static: the prior."""
+    for flags, want in ((['--no-prior'], 'zero (no prior, no position)'), ([], 'prior')):
+        out = tmp_path / f'start{len(flags)}'
+        assert main(['calibrate', str(drives[0]), '--out', str(out), '--quiet', *flags, *_sets(TINY)]) == 0
+        report = json.loads((out / 'report.json').read_text())
+        assert report['data_used']['translation_start'] == {'right': want}

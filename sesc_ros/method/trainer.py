@@ -171,6 +171,15 @@ class Trainer:
         return {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
                 'end_step': self.global_step, 'reason': reason}
 
+    def translation_starts(self) -> dict:
+        """Per non-reference camera where its translation started (for report.json), and the
+        reference camera's orientation in the vehicle frame where stage 2 measured it."""
+        out: dict = {n: 'cameras.<name>.position' if n in self.from_positions else
+                     'zero (no prior, no position)' if n in self.unplaced else 'prior' for n in self.rig.others}
+        if self.reference_in_base is not None:
+            out['reference_in_base'] = np.round(self.reference_in_base, 6).tolist()
+        return out
+
     def start_note(self) -> str:
         """How the translations start, when no prior gives them (empty when one does), for the log."""
         if self.from_positions:
