@@ -214,8 +214,9 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
     if dist.enabled:  # every rank starts from rank 0's prior (its first drive's /tf_static)
         prior = dist.all_gather_objects(prior)[0]
     trainer = Trainer(ing.cfg, names, samples, prior=prior, checkpoint_dir=out_dir, sequences=len(bags), dist=dist)
-    if trainer.start_note():
-        print(trainer.start_note(), file=sys.stderr)
+    note = trainer.start_note()
+    if note:
+        print(note, file=sys.stderr)
     ckpt = out_dir / 'checkpoint.pt'
     if resume:
         if not ckpt.exists():

@@ -16,7 +16,7 @@ import torch
 from torch import Tensor
 
 from ..config import Config
-from .geometry import matrix_to_axis_angle
+from .losses.pose_consistency import turn_axis
 
 # R_{ref <- base} of a camera looking along the base's x axis (REP-103 base, REP-103 optical frame):
 # optical x = -base y, optical y = -base z, optical z = base x
@@ -51,11 +51,9 @@ def reference_orientation(P: Tensor, yaw: Tensor, sign: Tensor, ref: int) -> np.
     down axis, and driving forward moves the scene points backward (``t ~ -d x``).
     """
     P = P.double()
-    r = matrix_to_axis_angle(P[:, ref, :, :3, :3])                   # (M, 2, 3)
-    y = yaw.double().to(r.device)
-    if float(y.square().sum().sqrt()) < MIN_TURN_RAD:
+    if float(yaw.double().square().sum().sqrt()) < MIN_TURN_RAD:
         return None
-    down = (r * y[..., None]).sum((0, 1))
+    down = turn_axis(P[:, ref, :, :3, :3], yaw)
     t = P[:, ref, :, :3, 3]                                          # (M, 2, 3)
     forward = ((t[:, 0] - t[:, 1]) * sign.double().to(t.device)[:, None]).sum(0)
     if float(forward.norm()) < MIN_TRAVEL_M:

@@ -70,17 +70,17 @@ class RotationStage:
             model.pose_net.eval()
             ref = model.ref_index
             with torch.no_grad():
-                yaw = []
+                yaw, sign = [], []
                 for a in range(0, len(idx), 8):
                     samples = [source[int(i)] for i in idx[a:a + 8]]
                     chunks.append(model.predict_poses(collate(samples, device)).double())
                     if on_samples is not None:
                         on_samples(samples)
                     yaw += [signed_yaw(s, ref) for s in samples]
+                    sign += [1.0 if s.speed >= 0 else -1.0 for s in samples]
             self.motion = torch.cat(chunks)
             self.odometry_yaw = torch.tensor(yaw, dtype=torch.float64)
-            self.odometry_sign = torch.tensor([1.0 if source[int(i)].speed >= 0 else -1.0 for i in idx],
-                                              dtype=torch.float64)
+            self.odometry_sign = torch.tensor(sign, dtype=torch.float64)
             if gather is not None:
                 self.motion, self.odometry_yaw = gather(self.motion), gather(self.odometry_yaw)
                 self.odometry_sign = gather(self.odometry_sign)

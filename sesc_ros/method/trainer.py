@@ -84,7 +84,7 @@ class Trainer:
             self._place_from_positions(OPTICAL_IN_BASE)
         if self.unplaced:
             self.model.pose_trans_weight = 0.0
-        self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in names if prior is not None and n in prior})
+        self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in self.rig.others if n not in no_prior})
         self.depth_cache = FrozenDepthCache()
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
@@ -207,10 +207,10 @@ class Trainer:
                 st2 = self.stage2
                 self.reference_in_base = reference_orientation(st2.motion, st2.odometry_yaw, st2.odometry_sign,
                                                                self.model.ref_index)
-                measured = self.reference_in_base is not None
-                self._place_from_positions(self.reference_in_base if measured else OPTICAL_IN_BASE)
-        # Stage 2 keeps the rig's translations: the least-squares translations it optimises against
-        # amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the rotations.
+                measured = self.reference_in_base
+                self._place_from_positions(OPTICAL_IN_BASE if measured is None else measured)
+        # Otherwise stage 2 keeps the rig's translations: the least-squares translations it optimises
+        # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the rotations.
         self.stage2.motion = None
         self.depth_cache.clear()
         self.stage_index += 1

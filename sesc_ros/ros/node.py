@@ -188,8 +188,9 @@ class CalibratorNode(Node):
         # one core stays with the callbacks (decode + enqueue) when train.threads is auto
         trainer = Trainer(self.cfg, self.names, self.buffer, prior=self.prior,
                           checkpoint_dir=self.cfg.node.save_dir, reserve_cores=1)
-        if trainer.start_note():
-            self.get_logger().warn(trainer.start_note())
+        note = trainer.start_note()
+        if note:
+            self.get_logger().warn(note)
         if checkpoint:
             trainer.load_checkpoint(checkpoint)
             self.get_logger().info(f'resumed from {checkpoint} at step {trainer.global_step}')

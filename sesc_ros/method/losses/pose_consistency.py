@@ -57,18 +57,25 @@ def rotation_fit(R_E: Tensor, P: Tensor, ref_index: int) -> tuple[Tensor, Tensor
     return rot_res, dir_res, magnitude
 
 
+def turn_axis(R_ref: Tensor, yaw: Tensor) -> Tensor:
+    """The slope (3,) of the reference camera's rotation vectors regressed on the odometry's signed
+    yaw through one fixed axis: ``R_ref`` (M, K, 3, 3) predicted rotations ``T_{cam@k <- cam@0}``,
+    ``yaw`` (M, K) the signed yaw turned from frame 0 to frame k. Its direction is the camera's
+    down axis (a left turn turns ``T_{k <- 0}`` about it), its length how much of the turning the
+    rotations follow."""
+    r = matrix_to_axis_angle(R_ref.double()).reshape(-1, 3)
+    y = yaw.double().to(r.device).reshape(-1)
+    return (r * y[:, None]).sum(0) / y.square().sum().clamp_min(1e-12)
+
+
 def yaw_gain(R_ref: Tensor, yaw: Tensor) -> float:
     """How much of the odometry's turning the reference camera's ego-rotation follows, axis and sign.
 
-    ``R_ref`` (M, K, 3, 3) predicted rotations ``T_{cam@k <- cam@0}``, ``yaw`` (M, K) the signed yaw
-    turned from frame 0 to frame k. The rotation vectors are regressed on the yaw through one fixed
-    axis (the vehicle's up axis seen from the camera, sign free): the slope's length is 1 for a net
-    that sees every turn, 0 for one that sees none, predicts a constant rotation, or a random axis.
-    Unlike the predicted angle alone, it also judges a net whose angle is set from the odometry.
+    The length of ``turn_axis``: 1 for a net that sees every turn, 0 for one that sees none,
+    predicts a constant rotation, or a random axis. Unlike the predicted angle alone, it also
+    judges a net whose angle is set from the odometry.
     """
-    r = matrix_to_axis_angle(R_ref.double()).reshape(-1, 3)
-    y = yaw.double().reshape(-1)
-    return float((r * y[:, None]).sum(0).norm() / y.square().sum().clamp_min(1e-12))
+    return float(turn_axis(R_ref, yaw).norm())
 
 
 # Ridge weight (sigma_motion / sigma_prior)^2: ~2 cm per-frame translation noise of the ego-motion
