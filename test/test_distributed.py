@@ -11,8 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import ROOT
 
 from sesc_ros.cli import main
+from sesc_ros.outputs.groundtruth import read_ground_truth
 from sesc_ros.outputs.results import read_calibration
 from sesc_ros.sim.rigs import stereo
 from sesc_ros.sim.simulate import SimConfig, simulate
@@ -109,3 +111,45 @@ def test_more_ranks_than_drives_is_a_clear_error(drives, tmp_path):
     run = _torchrun(['calibrate', str(drives[0]), '--out', str(tmp_path / 'x'), '--quiet', *_sets(TINY)], tmp_path)
     assert run.returncode != 0
     assert '2 ranks for 1 drives: each rank needs at least one drive' in run.stderr
+
+
+@pytest.fixture(scope='module')
+def fleet(tmp_path_factory):
+    """Two 8 s drives of the stereo rig at its own resolution, /tf_static perturbed by 1 deg / 2 cm;
+    on the second the right camera sits 3 cm further out (a 0.57 m baseline)."""
+    root = tmp_path_factory.mktemp('fleet_res')
+    rig = stereo()
+    cams = []
+    for c in rig.cameras:
+        T = c.T_base_cam.copy()
+        if c.name == 'right':
+            T[1, 3] -= 0.03
+        cams.append({'name': c.name, 'width': c.width, 'height': c.height, 'fx': c.fx, 'fy': c.fy,
+                     'cx': c.cx, 'cy': c.cy, 'T_base_cam': T.tolist()})
+    (root / 'wider.yaml').write_text(yaml.safe_dump({'name': 'stereo', 'reference': rig.reference, 'cameras': cams}))
+    base = dict(seconds=8.0, workers=1, prior_noise_deg=1.0, prior_noise_m=0.02)
+    return [simulate(SimConfig(rig='stereo', seed=5, **base), root / 'drive1', progress=False),
+            simulate(SimConfig(rig=str(root / 'wider.yaml'), seed=6, **base), root / 'drive2', progress=False)]
+
+
+def test_per_drive_residuals_recover_a_3cm_difference_across_two_ranks(fleet, tmp_path):
+    """The shipped networks fine-tuned for 100 steps, 600 steps of stage 3, one drive per rank.
+    Measured: right camera 29 mm further out on drive 2 (true 30), each drive's own rig 0.022 /
+    0.009 m and 0.13 / 0.09 deg from its truth; the along-track component of the difference is
+    the noisy one (-23 mm, issue 13's bias)."""
+    out = tmp_path / 'res'
+    sets = ['train.threads=1', 'train.sequence_residuals=true', 'train.checkpoint_every=0',
+            'train.stages.monodepth.steps=100', 'train.stages.rotation.steps=50',
+            'train.stages.extrinsics.steps=600', 'train.skip_stages=[end_to_end]']
+    run = _torchrun(['calibrate', *map(str, fleet), '--config', str(ROOT / 'config' / 'stereo.yaml'),
+                     '--out', str(out), '--quiet', *_sets(sets)], tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    seqs = yaml.safe_load((out / 'calibration.yaml').read_text())['per_sequence']
+    right = [next(c for c in s['cameras'] if c['name'] == 'right') for s in seqs]
+    pos = [np.array(c['pose_in_ref']['xyz']) for c in right]
+    diff = pos[1] - pos[0]  # in the left camera's optical frame: x right, y down, z forward
+    print('drive 2 - drive 1, right camera:', diff)
+    assert abs(diff[0] - 0.03) < 0.01 and abs(diff[1]) < 0.01 and abs(diff[2]) < 0.04, diff
+    for drive, p in zip(fleet, pos, strict=True):
+        true = read_ground_truth(drive / 'ground_truth.yaml').camera('right').T_cam_from_ref
+        assert np.linalg.norm(p - np.linalg.inv(true)[:3, 3]) < 0.03, (drive, p)
