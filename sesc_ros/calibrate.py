@@ -239,9 +239,14 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
     budget = ing.cfg.train.stop_after_steps
     try:
         while not trainer.finished and not (budget and trainer.global_step >= budget):
-            stage = trainer.stage.name
+            stage, cap = trainer.stage.name, trainer.stage.settings.steps
             trainer.step()
             snap = trainer.snapshot()
+            if snap.stage_index == current and trainer.stage.settings.steps != cap:  # a fine-tune went on
+                bar.total += trainer.stage.settings.steps - cap
+                tqdm.write(f'stage {stage}: the pose net follows {trainer.finetune_gains[-1]:.2f} of the odometry\'s '
+                           f'turning after {snap.stage_step} steps (below {ing.cfg.train.finetune_min_yaw_gain:g}): '
+                           f'fine-tuning on to {trainer.stage.settings.steps}', file=sys.stderr)
             if gt is not None and (snap.global_step % CURVE_EVERY == 0 or snap.stage_index != current):
                 curve.append(curve_point(snap, time.perf_counter() - t0, stage, gt, ing.cfg.reference_name))
             if snap.stage_index != current:  # a stage ended (its budget or its convergence test)

@@ -120,6 +120,11 @@ class TrainConfig:
     travel_lr_factor: float = 10.0         # stage 3's translation rate x this while a camera's translation start
                                            # is unknown (no prior, no cameras.<name>.position): Adam moves a
                                            # parameter about its rate per step, and 1e-3 does not travel metres
+    finetune_min_yaw_gain: float = 0.7     # stage 1 from train.init_checkpoint: the fine-tune goes on, one more
+                                           # block of its length at a time, while the pose net follows less than
+                                           # this share of the odometry's turning (a rig the networks never saw);
+                                           # 0: never; an explicit train.stages.monodepth.steps is run as given
+    finetune_max_steps: int = 900          # ... up to this many stage-1 steps in all
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see method/rotation_stage.py)
 

@@ -167,6 +167,11 @@ def test_stage_1_is_a_short_fine_tune_from_shipped_networks_and_explicit_lengths
                                          'stages': {'monodepth': {'steps': 40}, 'extrinsics': {'steps': 70}}}}).train
     got = {s.name: s.settings for s in build_curriculum(forced)}
     assert got['monodepth'].steps == 40
+    # only a default-length fine-tune may go on while the pose net is blind to the rig's turning
+    stages = {s.name: s for s in build_curriculum(TrainConfig(init_checkpoint='nets.pt'))}
+    assert stages['monodepth'].extend_to == TrainConfig().finetune_max_steps > FINETUNE_STEPS
+    assert build_curriculum(forced)[0].extend_to == build_curriculum(TrainConfig())[0].extend_to == 0
+    assert build_curriculum(TrainConfig(init_checkpoint='n.pt', finetune_min_yaw_gain=0.0))[0].extend_to == 0
     # an explicit length runs to the end: no early stop in that stage, the others keep theirs
     assert got['extrinsics'].steps == 70 and got['extrinsics'].tol_deg == got['extrinsics'].tol_m == 0
     assert got['end_to_end'].tol_deg > 0 and got['end_to_end'].tol_m > 0
@@ -236,3 +241,60 @@ def test_early_stop_averages_out_the_optimisers_noise_but_not_a_drift():
         assert mon.stage_converged(stage, 400) == converged, (travel_m, mon.drift())
         if converged:
             assert trans['cam'] > stage.settings.tol_m or rot['cam'] > stage.settings.tol_deg  # the old test: "moving"
+
+
+def test_a_fine_tune_goes_on_while_the_pose_net_is_blind_to_the_turning(tiny_config, tmp_path, monkeypatch):
+    """Stage 1 from a checkpoint gets another block while the pose net's yaw gain is below
+    train.finetune_min_yaw_gain and still rising; it ends at the bound, after a block that gained
+    nothing, or at its cap; a resume keeps the extended length; the last check's ego-motion is
+    stage 2's (a rig that passes computes it once)."""
+    from dataclasses import replace
+
+    from sesc_ros.method import trainer as trainer_module
+    from sesc_ros.method.rotation_stage import RotationStage
+
+    _trainer(tiny_config).save_networks(tmp_path / 'nets.pt')
+    monkeypatch.setattr(trainer_module, 'FINETUNE_STEPS', 2)
+    computed = []
+    motion_cache = RotationStage.motion_cache
+
+    def counted(self, *args, **kwargs):
+        computed.append(self.motion is None)
+        return motion_cache(self, *args, **kwargs)
+
+    monkeypatch.setattr(RotationStage, 'motion_cache', counted)
+
+    def run(gains, turning=0.8, ckpt=None):
+        told = list(gains)
+        monkeypatch.setattr(RotationStage, 'turning', lambda self, ref: (told.pop(0) if len(told) > 1 else told[0],
+                                                                          turning))
+        computed.clear()
+        tr = _trainer(tiny_config, ckpt, init_checkpoint=str(tmp_path / 'nets.pt'),
+                      stages={k: v for k, v in SHORT.items() if k != 'monodepth'})
+        tr.stages[0] = replace(tr.stages[0], settings=replace(tr.stages[0].settings, steps=2), extend_to=8)
+        return tr
+
+    def stage_1(tr):
+        while tr.stage.name == 'monodepth':
+            tr.step()
+        return tr.stage_ends[0]
+
+    tr = run([0.3, 0.5, 0.8])
+    end = stage_1(tr)
+    assert end['steps'] == 6 and tr.finetune_gains == [0.3, 0.5, 0.8]
+    assert 'followed 0.30, 0.50, 0.80' in end['reason']
+    tr.step()  # stage 2 fits the ego-motion of the last check: not computed again
+    assert computed == [True, True, True, False]
+
+    assert stage_1(run([0.3, 0.31]))['steps'] == 4       # the second block gained nothing
+    assert stage_1(run([0.3, 0.4, 0.5, 0.6]))['steps'] == 8  # the cap
+    assert stage_1(run([0.1], turning=0.05))['steps'] == 2   # straight driving: the gain says nothing
+
+    tr = run([0.3, 0.5], ckpt=tmp_path)
+    for _ in range(3):  # into the second block
+        tr.step()
+    tr.save_checkpoint()
+    resumed = run([0.6, 0.9], ckpt=tmp_path)
+    resumed.load_checkpoint(tmp_path / 'checkpoint.pt')
+    assert resumed.stage.settings.steps == 4 and resumed.finetune_gains == [0.3]
+    assert stage_1(resumed)['steps'] == 6 and resumed.finetune_gains == [0.3, 0.6, 0.9]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import pickle
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -73,6 +74,9 @@ def trainer_state(tr: Trainer) -> dict:
         'fit_start': st2.fit_start if st2.fit_start is not None else torch.zeros(0),
         'rotation_fit': st2.verdict,
         'stage_ends': list(tr.stage_ends),
+        # a stage-1 fine-tune extended past its configured length, and the gains that extended it
+        'stage_steps': [s.settings.steps for s in tr.stages],
+        'finetune_gains': list(tr.finetune_gains),
     }
 
 
@@ -103,6 +107,11 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
     mon.motion_history.extend(tuple(r) for r in state['motion_history'].tolist())
     tr.stage2.verdict = dict(state.get('rotation_fit', {}))
     tr.stage_ends = list(state.get('stage_ends', []))  # absent in checkpoints written before it existed
+    tr.finetune_gains = list(state.get('finetune_gains', []))
+    for i, steps in enumerate(state.get('stage_steps', [])):
+        stage = tr.stages[i]
+        if stage.extend_to and steps != stage.settings.steps:  # only an extension; other lengths are the config's
+            tr.stages[i] = replace(stage, settings=replace(stage.settings, steps=min(int(steps), stage.extend_to)))
     fit_start = state.get('fit_start')
     tr.stage2.fit_start = fit_start.to(tr.device) if fit_start is not None and fit_start.numel() else None
 

@@ -21,6 +21,8 @@ class Stage:
     full_batch_motion: bool = False  # stage 2: ego-motion of every sample from the frozen pose net, then
     #                                  optimise rotations full-batch with translations eliminated
     schedule: str = 'constant'       # constant | cosine (decay to 1e-3 of the rate over the stage)
+    extend_to: int = 0               # stage 1 fine-tune: may be extended up to this many steps while the
+    #                                  pose net is blind to the rig's turning (Trainer._extend_finetune)
 
     @property
     def needs_depth(self) -> bool:
@@ -55,6 +57,8 @@ STAGES: tuple[Stage, ...] = (
 STAGE_NAMES = tuple(s.name for s in STAGES)
 # Stage 1 from networks this project trained (train.init_checkpoint) is a short fine-tune to the
 # rig's images and velocities, not a pretraining: 3000 steps only from scratch (docs/benchmarks.md).
+# On a rig the networks never saw it goes on in blocks of FINETUNE_STEPS while the pose net follows
+# too little of the odometry's turning (train.finetune_min_yaw_gain / finetune_max_steps).
 FINETUNE_STEPS = 150
 SCHEDULES = ('constant', 'cosine')
 
@@ -74,8 +78,11 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             stage = replace(stage, train_extrinsics=False, losses=stage.losses - {'spatial', 'pose_consistency'})
         over = train.stages.get(stage.name)
         settings = stage.settings
+        extend_to = 0
         if stage.name == 'monodepth' and train.init_checkpoint:
             settings = replace(settings, steps=FINETUNE_STEPS)
+            if train.finetune_min_yaw_gain > 0 and not (over is not None and over.steps):
+                extend_to = max(train.finetune_max_steps, FINETUNE_STEPS)
         schedule = stage.schedule
         if over is not None:
             changes = {k: v for k, v in over.__dict__.items() if k not in ('name', 'schedule') and v}
@@ -85,5 +92,5 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             if over.schedule and over.schedule not in SCHEDULES:
                 raise MethodError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')
             schedule = over.schedule or schedule
-        out.append(replace(stage, settings=settings, schedule=schedule))
+        out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to))
     return out

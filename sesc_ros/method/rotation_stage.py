@@ -86,6 +86,17 @@ class RotationStage:
                 self.odometry_sign = gather(self.odometry_sign)
         return self.motion
 
+    def turning(self, ref: int) -> tuple[float | None, float | None]:
+        """Over the cached ego-motion: the share of the odometry's turning that the reference
+        camera's ego-rotation follows (``yaw_gain``), and the odometry's turning per frame [deg, RMS];
+        (None, None) without odometry yaw, (None, 0) on straight driving."""
+        assert self.motion is not None, 'motion_cache first'
+        yaw = self.odometry_yaw
+        if yaw is None:
+            return None, None
+        expected = math.degrees(float(yaw.square().mean().sqrt()))
+        return (yaw_gain(self.motion[:, ref, :, :3, :3], yaw) if expected > 0 else None), expected
+
     def loss(self, model: SescModel, tc: TrainConfig) -> tuple[Tensor, dict[str, Tensor]]:
         """Pose consistency over the cached ego-motion, translations eliminated in closed form."""
         assert self.motion is not None, 'motion_cache first'
@@ -114,10 +125,8 @@ class RotationStage:
         with torch.no_grad():
             rot_res, dir_res, magnitude = rotation_fit(rig.rotations(), P, ref)
         seen = math.degrees(float(magnitude))
-        yaw = self.odometry_yaw
-        expected = math.degrees(float(yaw.square().mean().sqrt())) if yaw is not None else None
-        gain = yaw_gain(P[:, ref, :, :3, :3], yaw) if expected is not None and expected > 0 else None
-        if expected is not None and expected >= MIN_ODOMETRY_TURN_DEG and gain < BLIND_POSE_NET_RATIO:
+        gain, expected = self.turning(ref)
+        if gain is not None and expected >= MIN_ODOMETRY_TURN_DEG and gain < BLIND_POSE_NET_RATIO:
             rig_reason = (f'pose net follows {gain:.2f} of the odometry\'s {expected:.3f} deg/frame of turning: '
                           'not trained enough')
         else:

@@ -22,18 +22,19 @@ from ..config import Config, resolve_data_path, torch_threads
 from ..sample import Sample, collate
 from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
-from .curriculum import Stage, build_curriculum
+from .curriculum import FINETUNE_STEPS, Stage, build_curriculum
 from .depth_cache import FrozenDepthCache
 from .distributed import DistContext
 from .model import SescModel
 from .networks import select_device
 from .rig import LearnableRig
 from .rig_layout import OPTICAL_IN_BASE, configured_positions, reference_orientation, translations_from_positions
-from .rotation_stage import RotationStage
+from .rotation_stage import MIN_ODOMETRY_TURN_DEG, RotationStage
 from .snapshot import Quality, Snapshot
 from .step_guard import StepGuard
 
 MAX_LOG_ROWS = 20_000
+FINETUNE_MIN_GAIN_STEP = 0.03  # a stage-1 block that raised the yaw gain less than this ends the fine-tune
 POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
 
 __all__ = ['Quality', 'Snapshot', 'Trainer']
@@ -89,6 +90,7 @@ class Trainer:
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
         self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
+        self.finetune_gains: list[float] = []  # the pose net's yaw gain after each stage-1 fine-tune block
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
         self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
         self._lock = threading.Lock()
@@ -158,6 +160,32 @@ class Trainer:
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
 
+    def _extend_finetune(self, stage: Stage) -> bool:
+        """At the end of a stage-1 fine-tune block: one more block while the pose net follows less
+        than train.finetune_min_yaw_gain of the odometry's turning and still gains on it.
+
+        Networks trained on one rig reach a rig they never saw slowly (ring4 in docs/benchmarks.md:
+        0.50 of the turning after 150 steps, 0.70 after 600), and stage 2 can only fit rotations to
+        ego-motion that follows the turns. The ego-motion computed here is stage 2's when no block
+        follows (the networks do not change in between), so a rig that passes pays nothing.
+        """
+        tc, st2 = self.cfg.train, self.stage2
+        st2.motion = None
+        st2.motion_cache(self.model, self.source, tc.seed, self.device, self.monitor.record_motion,
+                         gather=self.dist.gather_rows)
+        gain, turning = st2.turning(self.model.ref_index)
+        self.model.pose_net.train(stage.train_pose)
+        if gain is None or turning < MIN_ODOMETRY_TURN_DEG:
+            return False  # straight driving: the turning says nothing about the pose net
+        self.finetune_gains.append(round(gain, 4))
+        gained = len(self.finetune_gains) < 2 or gain - self.finetune_gains[-2] >= FINETUNE_MIN_GAIN_STEP
+        if gain >= tc.finetune_min_yaw_gain or not gained:
+            return False
+        st2.motion = None  # the next block changes the pose net
+        steps = min(stage.settings.steps + FINETUNE_STEPS, stage.extend_to)
+        self.stages[self.stage_index] = replace(stage, settings=replace(stage.settings, steps=steps))
+        return True
+
     def _stage_end(self, stage: Stage, converged: bool) -> dict:
         """Why and when a stage ended: its cap, or its convergence test before the cap."""
         rot, trans = self.monitor.drift()
@@ -168,6 +196,11 @@ class Trainer:
                       f'{s.tol_deg or "-"} deg / {s.tol_m or "-"} m')
         else:
             reason = f'cap of {s.steps} steps reached'
+        if stage.extend_to and self.finetune_gains:
+            g = ', '.join(f'{v:.2f}' for v in self.finetune_gains)
+            reason += (f'; the pose net followed {g} of the odometry\'s turning after each block of '
+                       f'{FINETUNE_STEPS} (goes on below {self.cfg.train.finetune_min_yaw_gain:g}, '
+                       f'up to {stage.extend_to} steps, while it gains)')
         return {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
                 'end_step': self.global_step, 'reason': reason}
 
@@ -209,9 +242,10 @@ class Trainer:
                                                                self.model.ref_index)
                 measured = self.reference_in_base
                 self._place_from_positions(OPTICAL_IN_BASE if measured is None else measured)
-        # Otherwise stage 2 keeps the rig's translations: the least-squares translations it optimises
-        # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the rotations.
-        self.stage2.motion = None
+            # Otherwise stage 2 keeps the rig's translations: the least-squares translations it optimises
+            # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the
+            # rotations. (A stage-1 fine-tune's last check leaves its ego-motion to stage 2.)
+            self.stage2.motion = None
         self.depth_cache.clear()
         self.stage_index += 1
         self.stage_step = 0
@@ -299,6 +333,8 @@ class Trainer:
         dt = time.perf_counter() - t0
         converged = self.monitor.stage_converged(stage, self.stage_step)
         done = self.stage_step >= stage.settings.steps or converged
+        if done and not converged and self.stage_step < stage.extend_to and self._extend_finetune(stage):
+            done = False
         if done:
             self.stage_ends.append(self._stage_end(stage, converged))
         with self._lock:
