@@ -81,6 +81,7 @@ class StageConfig:
     min_steps: int = 0                     # converged-early check starts after this many steps
     tol_deg: float = 0.0                   # early stop when rotation change over the window is below
     tol_m: float = 0.0
+    temporal_scales: int = 0               # the temporal term at the N finest decoder scales; 0 = every scale
 
 
 @dataclass

@@ -231,6 +231,12 @@ def test_batched_rig_losses_equal_the_per_camera_definition(tiny_config, tmp_pat
     assert terms['temporal'].item() == pytest.approx(temporal.item(), rel=1e-6)
     assert terms['spatial'].item() == pytest.approx(spatial.item(), rel=1e-6)
     assert spatial.item() > 0
+    # a stage's temporal_scales keeps the temporal term to the finest scales (here: the full-resolution one)
+    torch.manual_seed(0)
+    fine = model.losses(batch, out, frozenset({'temporal'}), temporal_scales=1)['temporal'].item()
+    torch.manual_seed(0)
+    temporal_0, _ = _per_camera_reference(model, batch, Forward(depth[:1], poses), cfg.train)
+    assert fine == pytest.approx(temporal_0.item(), rel=1e-6) and fine != pytest.approx(temporal.item(), rel=1e-4)
 
 
 def test_the_hand_written_box_filter_backward_is_the_exact_adjoint():

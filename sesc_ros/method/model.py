@@ -160,15 +160,16 @@ class SescModel(nn.Module):
                 depth = self.depth_net(imgs[:, 1], self.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])
         return Forward(depth, poses)
 
-    def _temporal(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None) -> Tensor:
-        """Temporal term of every camera at every depth scale in one batch, rows (camera, sample)."""
+    def _temporal(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None, scales: int) -> Tensor:
+        """Temporal term of every camera at the ``scales`` finest depth scales in one batch, rows (camera, sample)."""
         B, N, _, _, H, W = imgs.shape
 
         def rows(x: Tensor) -> Tensor:  # (B, N, ...) -> (N * B, ...), camera-major
             return x.transpose(0, 1).flatten(0, 1)
 
         depth = torch.cat([rows((d if s == 0 else F.interpolate(d, (H, W), mode='bilinear', align_corners=False))
-                                .reshape(B, N, 1, H, W)) for s, d in enumerate(out.depth)])  # rows (scale, camera, b)
+                                .reshape(B, N, 1, H, W))
+                           for s, d in enumerate(out.depth[:scales])])  # rows (scale, camera, b)
         mask = masks.flatten(0, 1) if masks is not None else None
         return temporal_loss(rows(imgs[:, :, 1]), [rows(imgs[:, :, 0]), rows(imgs[:, :, 2])], depth, rows(K),
                              [rows(out.poses[:, :, 0].float()), rows(out.poses[:, :, 1].float())], mask, N)
@@ -215,7 +216,9 @@ class SescModel(nn.Module):
                 slots, n_slots, (tc.crop_top, tc.crop_bottom), _down_mask(m_t, f), _down_mask(m_s, f))
         return spatial
 
-    def losses(self, batch: Batch, out: Forward, terms: frozenset[str]) -> dict[str, Tensor]:
+    def losses(self, batch: Batch, out: Forward, terms: frozenset[str], temporal_scales: int = 0) -> dict[str, Tensor]:
+        """The loss ``terms`` of one batch; ``temporal_scales`` > 0 keeps the temporal term to that
+        many of the finest decoder scales (the coarse ones shape the depth decoder, not the poses)."""
         tc = self.cfg.train
         B, N = batch.size
         result: dict[str, Tensor] = {}
@@ -235,9 +238,10 @@ class SescModel(nn.Module):
         H, W = imgs.shape[-2:]
         K = self.intrinsics(batch.K)
         masks = self.masks[:, None].expand(N, B, 1, H, W) if self.use_masks else None  # (N, B, 1, H, W)
+        n_temporal = min(temporal_scales, len(out.depth)) if temporal_scales > 0 else len(out.depth)
         if 'temporal' in terms:
             with record_function('loss.temporal'):
-                temporal = self._temporal(imgs, out, K, masks)
+                temporal = self._temporal(imgs, out, K, masks, n_temporal)
         if 'spatial' in terms:
             with record_function('loss.spatial'):
                 spatial = self._spatial(imgs, out, K, masks, E)
@@ -250,7 +254,7 @@ class SescModel(nn.Module):
                     smooth = smooth + smoothness_loss(d, img_s) / (2**s)
         n_scales = len(out.depth)
         if 'temporal' in terms:
-            result['temporal'] = temporal / n_scales
+            result['temporal'] = temporal / n_temporal
         if 'spatial' in terms:
             result['spatial'] = tc.spatial_weight * spatial / tc.spatial_levels
         if 'smooth' in terms:

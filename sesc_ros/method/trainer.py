@@ -279,7 +279,7 @@ class Trainer:
         if cached:
             with record_function('forward.depth_net'):
                 out.depth = self.depth_cache.depth(self.model, samples, batch)
-        return self.model.losses(batch, out, stage.losses), samples
+        return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales), samples
 
     def step(self) -> dict[str, float]:
         """One optimisation step of the current stage; returns its losses."""
