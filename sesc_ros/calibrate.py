@@ -229,8 +229,9 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
     start_extrinsics = trainer.snapshot().extrinsics  # for overlay_before.png
     if gt is not None:
         print(format_table(extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), ing.cfg.reference_name),
-                           'start (prior)' if prior else 'start (cameras.<name>.position, facing)'
-                           if trainer.from_positions else 'start (zero / backward init)'), file=sys.stderr)
+                           f'resumed (step {trainer.global_step})' if resume else 'start (prior)' if prior
+                           else 'start (cameras.<name>.position, facing)' if trainer.from_positions
+                           else 'start (zero / backward init)'), file=sys.stderr)
     bar = progress_bar(progress, total=total, initial=trainer.global_step, desc='calibrate', unit='step')
     t0 = time.perf_counter()
     interrupted, diverged = False, ''
@@ -349,7 +350,7 @@ def pretrain(bags: list[str], cfg: Config, out: str | Path, steps: int, progress
             return 2
         samples.extend(ing.samples)
     assert first is not None
-    tcfg = replace(first.cfg.train, skip_stages=['rotation', 'extrinsics', 'end_to_end'])
+    tcfg = replace(first.cfg.train, skip_stages=['rotation', 'extrinsics', 'end_to_end', 'polish'])
     tcfg.stages = dict(tcfg.stages)
     from .config import StageConfig
     over = tcfg.stages.get('monodepth', StageConfig('monodepth'))

@@ -124,7 +124,8 @@ def _bench(args: argparse.Namespace) -> int:
             Path(args.json).write_text(json.dumps(result, indent=2))
         return 0 if not result['trainer_error'] else 1
     if not args.bag:
-        print('sesc bench: error: BAG is required for ingest, step, accuracy, node and scale', file=sys.stderr)
+        print('sesc bench: error: BAG is required for ingest, step, accuracy, node, scale and alongtrack',
+              file=sys.stderr)
         return 2
     cfg = _load_cfg(args)
     if args.what == 'ingest':
@@ -143,6 +144,13 @@ def _bench(args: argparse.Namespace) -> int:
         from .bench.scale import bench_scale
 
         result = bench_scale(args.bag, cfg, args.checkpoint)
+        if args.json:
+            Path(args.json).write_text(json.dumps(result, indent=2, default=float))
+        return 0
+    if args.what == 'alongtrack':
+        from .bench.alongtrack import bench_alongtrack
+
+        result = bench_alongtrack(args.bag, cfg, args.checkpoint)
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2, default=float))
         return 0
@@ -249,7 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
     conv.set_defaults(handler=_convert)
 
     b = sub.add_parser('bench', help='measurements: render / ingest speed, accuracy per stage with ablations')
-    b.add_argument('what', choices=['render', 'ingest', 'step', 'accuracy', 'node', 'load', 'scale'])
+    b.add_argument('what', choices=['render', 'ingest', 'step', 'accuracy', 'node', 'load', 'scale',
+                                    'alongtrack'])
     b.add_argument('--rate', type=float, default=1.0,
                    help='node: playback rate (1 = as recorded); load: camera rate in Hz (default 10)')
     b.add_argument('--seconds', type=float, default=30.0, help='load: how long the publisher runs')
@@ -261,7 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument('--no-ablations', action='store_true')
     b.add_argument('--depth', action='store_true', help='also depth metrics, SESC vs SESC-dagger (needs depth.npz)')
     b.add_argument('--json', default=None, help='write all figures to this JSON file')
-    b.add_argument('--checkpoint', default=None, help='scale: networks of a results folder (its checkpoint.pt)')
+    b.add_argument('--checkpoint', default=None,
+                   help='scale, alongtrack: networks of a results folder (its checkpoint.pt)')
     b.add_argument('--plot', default=None, help='accuracy: write the error-against-time plot (PNG) here')
     b.add_argument('--steps', type=int, default=25, help='step: timed steps per stage')
     b.add_argument('--profile', action='store_true',

@@ -82,6 +82,7 @@ class StageConfig:
     tol_deg: float = 0.0                   # early stop when rotation change over the window is below
     tol_m: float = 0.0
     temporal_scales: int = 0               # the temporal term at the N finest decoder scales; 0 = every scale
+    batch_size: int = 0                    # rig samples per step in this stage; 0 = train.batch_size
 
 
 @dataclass

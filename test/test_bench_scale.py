@@ -1,9 +1,11 @@
-"""sesc bench scale on a small simulated drive: the true ego-motion puts the temporal loss's minimum
-at the true depth scale (simulator, warps and loss agree on metric scale), so a shifted minimum
-under the pose net's ego-motion is the net's doing."""
+"""sesc bench scale / alongtrack on a small simulated drive: the true ego-motion puts the temporal
+loss's minimum at the true depth scale, and true depth and motion put every extrinsic term's
+minimum at the true position along the direction of travel (simulator, warps and losses agree), so
+a shifted minimum under the trained networks is the networks' doing."""
 
 import pytest
 
+from sesc_ros.bench.alongtrack import bench_alongtrack
 from sesc_ros.bench.scale import bench_scale
 from sesc_ros.config import config_from_dict
 from sesc_ros.sim.simulate import SimConfig, simulate
@@ -21,3 +23,16 @@ def test_true_ego_motion_puts_the_depth_scale_at_one(drive):
     assert result['best_depth_scale (true ego-motion)'] == pytest.approx(1.0, abs=0.02)
     assert set(result['cameras']) == {'left', 'right'}
     assert all(c['true_rotation_deg_per_frame'] > 0.1 for c in result['cameras'].values())  # the drive turns
+
+
+def test_true_depth_and_motion_put_the_along_track_minimum_at_the_true_position(drive):
+    cfg = config_from_dict({'model': {'height': 64, 'width': 192}})
+    result = bench_alongtrack(str(drive), cfg, every=2)
+    right = result['cameras']['right']
+    for key in ('true rotations; spatial (t); true depth, true motion',
+                'true rotations; spatial + spatio-temporal; true depth, true motion',
+                'true rotations; pose consistency; true motion'):
+        assert abs(right[key]['min_shift_m']) < 0.01, (key, right[key])
+    assert set(result['cameras']) == {'right'}  # the reference camera is not scanned
+    curve = right['true rotations; spatial (t); true depth, true motion']['loss']
+    assert curve[0] > curve[len(curve) // 2] < curve[-1]  # a minimum, not the edge of a flat curve

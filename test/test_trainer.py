@@ -298,3 +298,37 @@ def test_a_fine_tune_goes_on_while_the_pose_net_is_blind_to_the_turning(tiny_con
     resumed.load_checkpoint(tmp_path / 'checkpoint.pt')
     assert resumed.stage.settings.steps == 4 and resumed.finetune_gains == [0.3]
     assert stage_1(resumed)['steps'] == 6 and resumed.finetune_gains == [0.3, 0.6, 0.9]
+
+
+def test_polish_is_off_by_default_trains_the_extrinsics_alone_and_continues_a_finished_run(tiny_config, tmp_path):
+    """train.stages.polish.steps=N adds the extrinsics-only stage after stage 4: frozen networks,
+    the spatial term, 4 samples a step; a finished calibration resumed with it runs just that stage."""
+    import pytest
+
+    from sesc_ros.method.errors import MethodError
+
+    done = _trainer(tiny_config, tmp_path)
+    assert [s.name for s in done.stages] == ['monodepth', 'rotation', 'extrinsics', 'end_to_end']
+    done.run()
+    done.save_checkpoint()
+    nets = {k: v for k, v in _state(done).items() if not k.startswith('rig.')}
+
+    more = _trainer(tiny_config, tmp_path, stages={**SHORT, 'polish': {'steps': 3}})
+    assert more.stages[-1].name == 'polish' and more.stages[-1].losses == frozenset({'spatial'})
+    more.load_checkpoint(tmp_path / 'checkpoint.pt')
+    assert more.stage.name == 'polish' and more.global_step == done.global_step
+    seen, E = more.samples_seen, more.rig.as_numpy()['left'].copy()
+    more.run()
+    assert more.finished and more.global_step == done.global_step + 3
+    assert more.samples_seen - seen == 3 * 4  # polish draws 4 samples a step
+    assert not np.array_equal(more.rig.as_numpy()['left'], E)
+    # it ends at the mean pose of its steps (iterate averaging), not at the last, jittered one
+    steps = [r['extrinsics']['left'] for r in more.log_rows() if r['stage'] == 'polish']
+    assert len(steps) == 3 and np.allclose(more.rig.as_numpy()['left'][:3, 3], np.mean([T[:3, 3] for T in steps], 0))
+    after = _state(more)
+    for k, v in nets.items():
+        assert torch.equal(after[k], v), k  # networks (and their BatchNorm statistics) untouched
+
+    other = _trainer(tiny_config, tmp_path, stages={**SHORT, 'polish': {'steps': 3}}, skip_stages=['rotation'])
+    with pytest.raises(MethodError, match='differ from the configured curriculum'):
+        other.load_checkpoint(tmp_path / 'checkpoint.pt')

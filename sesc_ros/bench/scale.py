@@ -13,6 +13,7 @@ predicted ego-motion moves it, training pulls the depth (and with it every basel
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -24,8 +25,8 @@ from ..config import Config
 from ..method.geometry import matrix_to_axis_angle
 from ..method.losses.view_synthesis import temporal_loss
 from ..method.trainer import Trainer
-from ..outputs.groundtruth import read_ground_truth
-from ..sample import collate
+from ..outputs.groundtruth import GroundTruth, read_ground_truth
+from ..sample import Batch, collate
 
 SCALES = (0.92, 0.94, 0.96, 0.98, 1.0, 1.02, 1.04, 1.06, 1.08)
 
@@ -40,19 +41,35 @@ def _base_poses(bag: Path) -> tuple[np.ndarray, np.ndarray]:
     return rows[:, 0].astype(np.int64), T
 
 
-def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int = 3) -> dict:
-    """Figures as a dict (printed as they are measured); ``checkpoint`` a results checkpoint.pt."""
+@dataclass
+class SimulatedTruth:
+    """A simulated bag's moving samples with the trained model and the simulator's truth for them."""
+
+    trainer: Trainer
+    names: list[str]
+    samples: list
+    batch: Batch
+    true_motion: torch.Tensor    # (B, N, 2, 4, 4) T_{cam@k <- cam@0}, k = -1, +1
+    true_depth: torch.Tensor     # (B, N, 1, H, W), 1000 m where the simulator saw sky
+    ground_truth: GroundTruth
+
+
+def simulated_truth(bag: str, cfg: Config, checkpoint: str | None = None, every: int = 3,
+                    what: str = 'scale') -> SimulatedTruth:
+    """Ingest ``bag``, load ``checkpoint``'s model (a results checkpoint.pt) and pair every
+    ``every``-th moving sample with its true ego-motion and depth (trajectory.csv, depth.npz)."""
     path = Path(bag)
     for need in ('ground_truth.yaml', 'trajectory.csv', 'depth.npz'):
         if not (path / need).exists():
-            raise FileNotFoundError(f'{path / need} missing: bench scale needs a simulated bag (sesc simulate --depth)')
+            raise FileNotFoundError(f'{path / need} missing: bench {what} needs a simulated bag '
+                                    '(sesc simulate --depth)')
     ing = ingest_bag(bag, cfg, progress=False)
     names = [c.name for c in ing.cfg.cameras]
     trainer = Trainer(ing.cfg, names, ing.samples)
     if checkpoint:
         state = torch.load(checkpoint, map_location=trainer.device, weights_only=True)
         trainer.model.load_state_dict(state['model'])
-    model = trainer.model.eval()
+    trainer.model.eval()
     gt = read_ground_truth(path / 'ground_truth.yaml')
     T_base_cam = {n: gt.camera(n).T_base_cam for n in names}
     stamps, T_wb = _base_poses(path)
@@ -74,8 +91,17 @@ def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int
             world_cam = T_wb[k] @ T_base_cam[n]
             for j, dk in enumerate((-1, 1)):
                 true_P[b, i, j] = np.linalg.inv(T_wb[k + dk] @ T_base_cam[n]) @ world_cam
-    true_P_t = torch.from_numpy(true_P).float().to(trainer.device)
-    depth_t = torch.from_numpy(depth).to(trainer.device)
+    return SimulatedTruth(trainer, names, samples, batch, torch.from_numpy(true_P).float().to(trainer.device),
+                          torch.from_numpy(depth).to(trainer.device), gt)
+
+
+def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int = 3) -> dict:
+    """Figures as a dict (printed as they are measured); ``checkpoint`` a results checkpoint.pt."""
+    truth = simulated_truth(bag, cfg, checkpoint, every)
+    trainer, names, batch, model = truth.trainer, truth.names, truth.batch, truth.trainer.model
+    B, N = batch.size
+    H, W = trainer.cfg.model.height, trainer.cfg.model.width
+    true_P_t, depth_t = truth.true_motion, truth.true_depth
     result: dict = {'samples': B, 'cameras': {}}
     with torch.no_grad():
         P = model.predict_poses(batch)

@@ -8,7 +8,7 @@ from dataclasses import replace
 import torch
 
 from ..calibrate import ingest_bag
-from ..config import Config
+from ..config import Config, StageConfig
 
 # record_function scopes of Trainer.step / SescModel (forward parts, losses, backward, optimiser)
 SCOPES = ('collate', 'forward.pose_net', 'forward.depth_net', 'loss.temporal', 'loss.spatial', 'loss.smooth',
@@ -46,8 +46,10 @@ def bench_step(bag: str, cfg: Config, steps: int = 25, profile: bool = False) ->
     names = [c.name for c in ing.cfg.cameras]
     out: dict = {}
     for stage in STAGE_NAMES:
+        given = ing.cfg.train.stages.get(stage) or StageConfig(stage)
+        stages = {**ing.cfg.train.stages, stage: replace(given, steps=given.steps or 1)}  # (polish is off by default)
         run_cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage],
-                                                 checkpoint_every=0, stage2_guard=False))
+                                                 checkpoint_every=0, stage2_guard=False, stages=stages))
         trainer = Trainer(run_cfg, names, ing.samples, prior=ing.cams.prior_extrinsics())
         extra = steps if profile else 0
         trainer.stages[0] = replace(trainer.stages[0],

@@ -86,12 +86,16 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
     if state.get('format') != TRAINER_FORMAT:
         raise MethodError(f'{path}: not a sesc checkpoint (format {state.get("format")!r}, '
                           f'expected {TRAINER_FORMAT!r})')
-    if state['stages'] != [s.name for s in tr.stages]:
+    configured = [s.name for s in tr.stages]
+    done = len(state['stages'])
+    finished_before = int(state['progress'][0]) >= done
+    # a finished calibration may be continued by stages added after its own (e.g. polish)
+    if state['stages'] != configured and not (finished_before and configured[:done] == state['stages']):
         raise MethodError(f'{path}: checkpoint stages {state["stages"]} differ from the configured curriculum')
     _load_weights(tr.model, state['model'], path, 'checkpoint')
     tr.stage_index, tr.stage_step, tr.global_step, tr.samples_seen = (int(v) for v in state['progress'])
     tr.optimizer = None
-    if not tr.finished and state['optimizer']:
+    if not tr.finished and state['optimizer'] and not finished_before:
         tr.configure_stage()
         assert tr.optimizer is not None
         tr.optimizer.load_state_dict(state['optimizer'])
@@ -112,6 +116,8 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
         stage = tr.stages[i]
         if stage.extend_to and steps != stage.settings.steps:  # only an extension; other lengths are the config's
             tr.stages[i] = replace(stage, settings=replace(stage.settings, steps=min(int(steps), stage.extend_to)))
+    if finished_before and not tr.finished:  # the added stage starts its own window
+        mon.clear_window()
     fit_start = state.get('fit_start')
     tr.stage2.fit_start = fit_start.to(tr.device) if fit_start is not None and fit_start.numel() else None
 

@@ -65,6 +65,16 @@ class ConvergenceMonitor:
             rot[n], trans[n] = rotation_angle_deg(Ra, Rb), float(np.linalg.norm(ta - tb))
         return rot, trans
 
+    def window_mean(self) -> dict[str, np.ndarray]:
+        """Each camera's mean pose (4, 4) over the last ``window`` steps (empty before any step)."""
+        steps = list(self.history)[-self.window:]
+        out = {}
+        for n in steps[-1] if steps else []:
+            R, t = _mean_pose([h[n] for h in steps])
+            out[n] = np.eye(4)
+            out[n][:3, :3], out[n][:3, 3] = R, t
+        return out
+
     def stage_converged(self, stage: Stage, stage_step: int) -> bool:
         """A stage that trains the extrinsics may stop once, after its minimum, the mean pose of
         every camera moved less than tol_deg / tol_m from one window to the next. (The change from

@@ -23,6 +23,8 @@ class Stage:
     schedule: str = 'constant'       # constant | cosine (decay to 1e-3 of the rate over the stage)
     extend_to: int = 0               # stage 1 fine-tune: may be extended up to this many steps while the
     #                                  pose net is blind to the rig's turning (Trainer._extend_finetune)
+    average_window: bool = False     # end the stage at each camera's mean pose over its last train.window
+    #                                  steps (iterate averaging: a constant rate jitters around the minimum)
 
     @property
     def needs_depth(self) -> bool:
@@ -53,6 +55,16 @@ STAGES: tuple[Stage, ...] = (
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
           'adam', StageConfig('end_to_end', steps=900, lr_nets=1e-5, lr_extrinsics=1e-4,
                               min_steps=MIN_STEPS_PHOTOMETRIC, tol_deg=TOL_DEG_END_TO_END, tol_m=TOL_M_END_TO_END)),
+    # Not in the paper, off by default (0 steps; train.stages.polish.steps=N runs it): the extrinsics
+    # alone against the frozen networks' spatial term, 4 samples a step. On the ddad6 bench drive it
+    # took a finished default calibration from 0.063 m / 0.34 deg to 0.041 m / 0.24 deg in 400 steps,
+    # where stage 4's 900 steps bought 5 mm; with the pose-consistency term added it drifted to
+    # 0.075 m / 0.64 deg (docs/benchmarks.md, scripts/extrinsics_polish_probe.py).
+    # A constant rate travelled further than a cosine decay (ddad6: 0.041 against 0.050 m after 400
+    # steps) but jittered between 1 and 5 mm on the stereo pair: the stage ends at its last window's mean.
+    Stage('polish', False, False, True, frozenset({'spatial'}), 'adam',
+          StageConfig('polish', steps=0, lr_extrinsics=1e-3, batch_size=4, min_steps=MIN_STEPS_PHOTOMETRIC,
+                      tol_deg=TOL_DEG, tol_m=TOL_M), average_window=True),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 # Stage 1 from networks this project trained (train.init_checkpoint) is a short fine-tune to the
@@ -92,5 +104,7 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             if over.schedule and over.schedule not in SCHEDULES:
                 raise MethodError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')
             schedule = over.schedule or schedule
+        if settings.steps <= 0:  # a stage that is off by default (polish) until given a length
+            continue
         out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to))
     return out

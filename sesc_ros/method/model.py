@@ -174,11 +174,13 @@ class SescModel(nn.Module):
         return temporal_loss(rows(imgs[:, :, 1]), [rows(imgs[:, :, 0]), rows(imgs[:, :, 2])], depth, rows(K),
                              [rows(out.poses[:, :, 0].float()), rows(out.poses[:, :, 1].float())], mask, N)
 
-    def _spatial(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor) -> Tensor:
-        """Spatial / spatio-temporal term: every camera against its neighbours at t-1, t, t+1, one batch."""
+    def _spatial(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor,
+                 frames: tuple[int, ...] = (0, -1, 1)) -> Tensor:
+        """Spatial / spatio-temporal term: every camera against its neighbours at t-1, t, t+1 (of
+        ``frames``: 0 alone is the purely spatial term), one batch."""
         tc = self.cfg.train
         B, N, _, _, H, W = imgs.shape
-        pairs = [(c, n, k) for c in range(N) for n in self.neighbors[c] for k in (0, -1, 1)]
+        pairs = [(c, n, k) for c in range(N) for n in self.neighbors[c] for k in frames]
         if not pairs:
             return imgs.new_zeros(())
         dev = imgs.device

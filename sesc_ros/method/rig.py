@@ -49,6 +49,15 @@ class LearnableRig(nn.Module):
         out[self.reference] = torch.eye(4, dtype=torch.float64, device=self.euler.device)
         return out
 
+    @torch.no_grad()
+    def set_extrinsics(self, E: dict[str, np.ndarray]) -> None:
+        """Set the shared rig's cameras in ``E`` (name -> 4x4 ``T_{cam <- ref}``; residuals untouched)."""
+        for i, n in enumerate(self.others):
+            if n in E:
+                M = torch.from_numpy(np.asarray(E[n], float)).to(self.euler)
+                self.euler[i] = matrix_to_euler(M[:3, :3])
+                self.translation[i] = M[:3, 3]
+
     def stacked(self, sequence: Tensor | None = None) -> Tensor:
         """(N, 4, 4) in the order of ``names``; with ``sequence`` (B,) and residuals, (B, N, 4, 4)
         holding each sample's sequence-specific rig."""

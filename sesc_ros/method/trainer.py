@@ -268,7 +268,7 @@ class Trainer:
         retry = self.guard.faults.in_a_row
         rank = [1_000 + self.dist.rank] if self.dist.enabled else []  # each rank its own draws
         rng = np.random.default_rng([tc.seed, self.global_step] + ([retry] if retry else []) + rank)
-        picks = rng.integers(len(self.source), size=tc.batch_size)
+        picks = rng.integers(len(self.source), size=stage.settings.batch_size or tc.batch_size)
         samples = [self.source[int(i)] for i in picks]
         with record_function('collate'):
             batch = collate(samples, self.device)
@@ -336,6 +336,9 @@ class Trainer:
         if done and not converged and self.stage_step < stage.extend_to and self._extend_finetune(stage):
             done = False
         if done:
+            if stage.average_window:
+                self.rig.set_extrinsics(self.monitor.window_mean())
+                self.monitor.record(self.rig.as_numpy(), losses['total'])
             self.stage_ends.append(self._stage_end(stage, converged))
         with self._lock:
             self._snapshot = self._make_snapshot(losses, dt)
