@@ -32,11 +32,8 @@ def _sets(values):
     return [a for v in values for a in ('--set', v)]
 
 
-@pytest.fixture(scope='module')
-def drives(tmp_path_factory):
-    """Two short drives of a stereo rig whose right camera sits 3 cm further out on the second."""
-    root = tmp_path_factory.mktemp('fleet')
-    rig = stereo(128, 64)
+def _wider_rig(rig, path: Path) -> None:
+    """Write ``rig`` as a rig YAML with its right camera 3 cm further out (a 0.57 m baseline)."""
     cams = []
     for c in rig.cameras:
         T = c.T_base_cam.copy()
@@ -44,7 +41,14 @@ def drives(tmp_path_factory):
             T[1, 3] -= 0.03
         cams.append({'name': c.name, 'width': c.width, 'height': c.height, 'fx': c.fx, 'fy': c.fy,
                      'cx': c.cx, 'cy': c.cy, 'T_base_cam': T.tolist()})
-    (root / 'wider.yaml').write_text(yaml.safe_dump({'name': 'stereo', 'reference': rig.reference, 'cameras': cams}))
+    path.write_text(yaml.safe_dump({'name': 'stereo', 'reference': rig.reference, 'cameras': cams}))
+
+
+@pytest.fixture(scope='module')
+def drives(tmp_path_factory):
+    """Two short drives of a stereo rig whose right camera sits 3 cm further out on the second."""
+    root = tmp_path_factory.mktemp('fleet')
+    _wider_rig(stereo(128, 64), root / 'wider.yaml')
     base = dict(seconds=1.5, workers=1, prior_noise_deg=1.0)
     return [simulate(SimConfig(rig='stereo', width=128, height=64, seed=1, **base), root / 'drive1', progress=False),
             simulate(SimConfig(rig=str(root / 'wider.yaml'), seed=2, **base), root / 'drive2', progress=False)]
@@ -118,15 +122,7 @@ def fleet(tmp_path_factory):
     """Two 8 s drives of the stereo rig at its own resolution, /tf_static perturbed by 1 deg / 2 cm;
     on the second the right camera sits 3 cm further out (a 0.57 m baseline)."""
     root = tmp_path_factory.mktemp('fleet_res')
-    rig = stereo()
-    cams = []
-    for c in rig.cameras:
-        T = c.T_base_cam.copy()
-        if c.name == 'right':
-            T[1, 3] -= 0.03
-        cams.append({'name': c.name, 'width': c.width, 'height': c.height, 'fx': c.fx, 'fy': c.fy,
-                     'cx': c.cx, 'cy': c.cy, 'T_base_cam': T.tolist()})
-    (root / 'wider.yaml').write_text(yaml.safe_dump({'name': 'stereo', 'reference': rig.reference, 'cameras': cams}))
+    _wider_rig(stereo(), root / 'wider.yaml')
     base = dict(seconds=8.0, workers=1, prior_noise_deg=1.0, prior_noise_m=0.02)
     return [simulate(SimConfig(rig='stereo', seed=5, **base), root / 'drive1', progress=False),
             simulate(SimConfig(rig=str(root / 'wider.yaml'), seed=6, **base), root / 'drive2', progress=False)]
