@@ -89,8 +89,8 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
     configured = [s.name for s in tr.stages]
     done = len(state['stages'])
     finished_before = int(state['progress'][0]) >= done
-    # a finished calibration may be continued by stages added after its own (e.g. polish)
-    if state['stages'] != configured and not (finished_before and configured[:done] == state['stages']):
+    # a run may be continued by stages added after its own (e.g. polish on a finished calibration)
+    if configured[:done] != state['stages']:
         raise MethodError(f'{path}: checkpoint stages {state["stages"]} differ from the configured curriculum')
     _load_weights(tr.model, state['model'], path, 'checkpoint')
     tr.stage_index, tr.stage_step, tr.global_step, tr.samples_seen = (int(v) for v in state['progress'])
