@@ -66,10 +66,18 @@ def bench_alongtrack(bag: str, cfg: Config, checkpoint: str | None = None, every
     print(f'{B} moving samples; minimum of each term along the reference camera\'s z (forward), metres '
           'from the true position', flush=True)
 
+    def spatial(depth, motion, E, frames) -> float:
+        return _loss(model, batch, depth, motion, K, masks, E, frames)
+
+    def consistency(motion, E) -> float:
+        return float(pose_consistency_loss(E, motion, ref, tc.pose_rot_weight, tc.pose_trans_weight)[0])
+
+    def weighted(spatial_term: float, pc: float) -> float:  # as SescModel.losses weighs the spatial term
+        return tc.spatial_weight * spatial_term / tc.spatial_levels + pc
+
     def objective(E: torch.Tensor) -> float:
-        spatial = _loss(model, batch, net_depth, net_motion, K, masks, E, TERMS['spatial + spatio-temporal'])
-        pc = float(pose_consistency_loss(E, net_motion, ref, tc.pose_rot_weight, tc.pose_trans_weight)[0])
-        return tc.spatial_weight * spatial + pc
+        return weighted(spatial(net_depth, net_motion, E, TERMS['spatial + spatio-temporal']),
+                        consistency(net_motion, E))
 
     with torch.no_grad():
         E_est = model.rig.stacked().to(E_true)
@@ -91,7 +99,7 @@ def bench_alongtrack(bag: str, cfg: Config, checkpoint: str | None = None, every
         cam = result['cameras'][name] = {}
         for base, E0, variants in (('true rotations', E_true, VARIANTS),
                                    ('calibrated rotations', E_cal, VARIANTS[-1:])):
-            # (the last curves of the loops below are the trained networks': the stage-3 objective's parts)
+            shifted = [_shifted(E0, c, d) for d in SHIFTS_M]
             for term, frames in TERMS.items():
                 if base != 'true rotations' and frames == (0,):
                     continue
@@ -99,16 +107,17 @@ def bench_alongtrack(bag: str, cfg: Config, checkpoint: str | None = None, every
                     depth = depths['net depth' if net_d else 'true depth']
                     motion = motions['net motion' if net_m else 'true motion']
                     curve = record(cam, f'{base}; {term}; {label}',
-                                   [_loss(model, batch, depth, motion, K, masks, _shifted(E0, c, d), frames)
-                                    for d in SHIFTS_M])
+                                   [spatial(depth, motion, E, frames) for E in shifted])
+                    if net_d and net_m and frames == TERMS['spatial + spatio-temporal']:
+                        nets_spatial = curve
             for label, motion in motions.items():
                 if base != 'true rotations' and label == 'true motion':
                     continue
-                pc = record(cam, f'{base}; pose consistency; {label}',
-                            [float(pose_consistency_loss(_shifted(E0, c, d), motion, ref, tc.pose_rot_weight,
-                                                         tc.pose_trans_weight)[0]) for d in SHIFTS_M])
+                pc = record(cam, f'{base}; pose consistency; {label}', [consistency(motion, E) for E in shifted])
+                if label == 'net motion':
+                    nets_pc = pc
             record(cam, f'{base}; stage-3 objective; net depth, net motion',
-                   [tc.spatial_weight * a + b for a, b in zip(curve, pc, strict=True)])
+                   [weighted(a, b) for a, b in zip(nets_spatial, nets_pc, strict=True)])
     return result
 
 

@@ -47,7 +47,6 @@ class SimulatedTruth:
 
     trainer: Trainer
     names: list[str]
-    samples: list
     batch: Batch
     true_motion: torch.Tensor    # (B, N, 2, 4, 4) T_{cam@k <- cam@0}, k = -1, +1
     true_depth: torch.Tensor     # (B, N, 1, H, W), 1000 m where the simulator saw sky
@@ -91,7 +90,7 @@ def simulated_truth(bag: str, cfg: Config, checkpoint: str | None = None, every:
             world_cam = T_wb[k] @ T_base_cam[n]
             for j, dk in enumerate((-1, 1)):
                 true_P[b, i, j] = np.linalg.inv(T_wb[k + dk] @ T_base_cam[n]) @ world_cam
-    return SimulatedTruth(trainer, names, samples, batch, torch.from_numpy(true_P).float().to(trainer.device),
+    return SimulatedTruth(trainer, names, batch, torch.from_numpy(true_P).float().to(trainer.device),
                           torch.from_numpy(depth).to(trainer.device), gt)
 
 

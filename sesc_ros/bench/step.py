@@ -47,7 +47,8 @@ def bench_step(bag: str, cfg: Config, steps: int = 25, profile: bool = False) ->
     out: dict = {}
     for stage in STAGE_NAMES:
         given = ing.cfg.train.stages.get(stage) or StageConfig(stage)
-        stages = {**ing.cfg.train.stages, stage: replace(given, steps=given.steps or 1)}  # (polish is off by default)
+        # an explicit length: a stage that is off by default (polish) is built, a fine-tune not extended
+        stages = {**ing.cfg.train.stages, stage: replace(given, steps=given.steps or 1)}
         run_cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage],
                                                  checkpoint_every=0, stage2_guard=False, stages=stages))
         trainer = Trainer(run_cfg, names, ing.samples, prior=ing.cams.prior_extrinsics())

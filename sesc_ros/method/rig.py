@@ -26,16 +26,13 @@ class LearnableRig(nn.Module):
         self.names, self.reference = list(names), reference
         self.others = [n for n in names if n != reference]
         euler = torch.zeros(len(self.others), 3, dtype=torch.float64)
-        trans = torch.zeros(len(self.others), 3, dtype=torch.float64)
         for i, n in enumerate(self.others):
-            if prior is not None and n in prior:
-                E = torch.from_numpy(np.asarray(prior[n], float))
-                euler[i] = matrix_to_euler(E[:3, :3])
-                trans[i] = E[:3, 3]
-            elif backward and backward.get(n):
+            if backward and backward.get(n) and not (prior is not None and n in prior):
                 euler[i] = torch.tensor(BACKWARD_EULER, dtype=torch.float64)
         self.euler = nn.Parameter(euler)
-        self.translation = nn.Parameter(trans)
+        self.translation = nn.Parameter(torch.zeros(len(self.others), 3, dtype=torch.float64))
+        if prior is not None:
+            self.set_extrinsics(prior)
         # per-sequence residuals, only with more than one sequence (zero: every sequence sees the shared rig)
         self.sequences = max(int(sequences), 1)
         n_res = self.sequences if self.sequences > 1 else 0
