@@ -1,13 +1,16 @@
 """Error against step and time of stages 3-4 under schedule variants, from one shared start.
 
     .venv/bin/python scripts/stage_schedule.py BAG CONFIG [--variant NAME:KEY=VALUE,KEY=VALUE ...]
-                                              [--json OUT.json] [--cache START.pt]
+                                              [--json OUT.json] [--cache START.pt] [--after-stage3]
 
 Stages 1 and 2 run once with the config (their state is kept in ``--cache``, default
 ``<BAG>/after_stage2.pt``, and reused on the next call); each variant then continues from that
 state with its ``--set``-style overrides (e.g. ``train.stages.extrinsics.lr_extrinsics=3e-3``)
-and runs stages 3-4 to their end, recording the mean errors against the bag's ground_truth.yaml
-every 25 steps. The figures behind docs/benchmarks.md's stage-3 schedule section.
+and runs the remaining stages to their end, recording the mean errors against the bag's
+ground_truth.yaml every 25 steps. With ``--after-stage3`` stage 3 too runs once with the config
+(``<BAG>/after_stage3.pt``) and the variants differ from stage 4 on: for schedules of stage 4 and
+the polish, without paying stage 3 per variant. The figures behind docs/benchmarks.md's schedule
+sections.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ def main() -> None:
                     help='NAME:KEY=VALUE,KEY=VALUE (config overrides for stages 3-4); "base:" = the config')
     ap.add_argument('--cache', default='')
     ap.add_argument('--json', default='')
+    ap.add_argument('--after-stage3', action='store_true',
+                    help='share stage 3 too (variants that differ in stage 4 and the polish only)')
     args = ap.parse_args()
     bag = Path(args.bag)
     cfg = load_config(args.config)
@@ -58,6 +63,18 @@ def main() -> None:
         print(f'stages 1-2: {trainer.global_step} steps, {time.perf_counter() - t0:.0f} s, '
               f'error {_errors(trainer, gt, ref)}', flush=True)
         trainer.save_checkpoint(cache)
+    if args.after_stage3:
+        cache3 = cache.with_name('after_stage3.pt')
+        if not cache3.exists():
+            trainer = Trainer(ing.cfg, names, ing.samples, prior=prior)
+            trainer.load_checkpoint(cache)
+            t0 = time.perf_counter()
+            while trainer.stage.name == 'extrinsics' and not trainer.finished:
+                trainer.step()
+            print(f'stage 3: {trainer.stage_ends[-1]["steps"]} steps, {time.perf_counter() - t0:.0f} s, '
+                  f'error {_errors(trainer, gt, ref)}', flush=True)
+            trainer.save_checkpoint(cache3)
+        cache = cache3
     results = {}
     for spec in args.variant or ['base:']:
         name, _, sets = spec.partition(':')
@@ -65,7 +82,7 @@ def main() -> None:
         vcfg = replace(ing.cfg, train=load_config(args.config, overrides).train)  # cameras as resolved
         trainer = Trainer(vcfg, names, ing.samples, prior=prior)
         trainer.load_checkpoint(cache)
-        start = trainer.global_step
+        start, ends0 = trainer.global_step, len(trainer.stage_ends)
         curve = [(0, 0.0, trainer.stage.name, *_errors(trainer, gt, ref))]
         t0 = time.perf_counter()
         while not trainer.finished:
@@ -77,7 +94,7 @@ def main() -> None:
         seconds = time.perf_counter() - t0
         final = extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), ref)
         results[name] = {'overrides': overrides, 'seconds': seconds, 'steps': trainer.global_step - start,
-                         'stage_ends': trainer.stage_ends[-2:], 'curve': curve,
+                         'stage_ends': trainer.stage_ends[ends0:], 'curve': curve,
                          'final': [(e.name, e.translation_m, e.rotation_deg) for e in final],
                          'threads': torch.get_num_threads()}
         m, d = curve[-1][3:]

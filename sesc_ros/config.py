@@ -83,6 +83,8 @@ class StageConfig:
     tol_m: float = 0.0
     temporal_scales: int = 0               # the temporal term at the N finest decoder scales; 0 = every scale
     batch_size: int = 0                    # rig samples per step in this stage; 0 = train.batch_size
+    spatial_frames: int = 0                # the spatial term's source frames: 1 = time t alone (no
+                                           # spatio-temporal pairs, no pose net); 0 = t-1, t, t+1
 
 
 @dataclass

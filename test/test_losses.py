@@ -131,15 +131,58 @@ def test_masked_pixels_do_not_enter_the_photometric_terms(tiny_config, tmp_path)
         SescModel(tiny_config(cams), LearnableRig(['front', 'left'], 'front'))
 
 
-def _per_camera_reference(model, batch, out, tc):
-    """The rig's temporal and spatial terms computed one camera and one source view at a time
-    (the definition in METHOD.md; the model batches them)."""
+def _spatial_reference(model, imgs, K, E, depth, mask, c, level, tc, out, frames):
+    """Camera c's spatial term at one level, one neighbour and source time at a time."""
     from torch.nn import functional as F
 
     from sesc_ros.method.geometry import invert_transform, warp
     from sesc_ros.method.losses.photometric import photometric_error
     from sesc_ros.method.losses.view_synthesis import INVALID
     from sesc_ros.method.model import _scale_K
+
+    B = imgs.shape[0]
+    f = 2**level
+
+    def down(x):
+        return x if f == 1 else F.avg_pool2d(x, f)
+
+    def warp_m(src, d, Kt, Ks, T, m):
+        if m is None:
+            return warp(src, d, Kt, Ks, T)
+        w, v = warp(torch.cat([src, m], 1), d, Kt, Ks, T)
+        return w[:, :-1], v * (w[:, -1:] > 0.999).float()
+
+    def masked_mean(best, keep, m):
+        keep = keep * (m if m is not None else 1.0)
+        return (best * keep).sum() / keep.sum().clamp_min(1.0)
+
+    target = imgs[:, c, 1]
+    errs = []
+    for n in model.neighbors[c]:
+        E_st = (E[n] @ invert_transform(E[c])).float()
+        for k in frames:
+            P = torch.eye(4).expand(B, 4, 4) if k == 0 else out.poses[:, n, 0 if k < 0 else 1]
+            m_s = None if mask[n] is None else (down(mask[n]) > 0.5).float()
+            w, v = warp_m(down(imgs[:, n, 1 + k]), down(depth[:, c]), _scale_K(K[:, c], f),
+                          _scale_K(K[:, n], f), P @ E_st, m_s)
+            err = photometric_error(w, down(target))
+            errs.append(torch.where(v > 0, err, torch.full_like(err, INVALID)))
+    best, _ = torch.cat(errs, 1).min(1, keepdim=True)
+    h = best.shape[-2]
+    rows = torch.zeros_like(best)
+    rows[..., int(tc.crop_top * h):h - int(tc.crop_bottom * h), :] = 1.0
+    m_t = None if mask[c] is None else (down(mask[c]) > 0.5).float()
+    return masked_mean(best, (best < INVALID).float() * rows, m_t)
+
+
+def _per_camera_reference(model, batch, out, tc, frames=(0, -1, 1)):
+    """The rig's temporal and spatial terms computed one camera and one source view at a time
+    (the definition in METHOD.md; the model batches them); ``frames``: the spatial term's source times."""
+    from torch.nn import functional as F
+
+    from sesc_ros.method.geometry import warp
+    from sesc_ros.method.losses.photometric import photometric_error
+    from sesc_ros.method.losses.view_synthesis import INVALID
 
     imgs, K = batch.images, batch.K
     B, N, _, _, H, W = imgs.shape
@@ -158,6 +201,16 @@ def _per_camera_reference(model, batch, out, tc):
     mask = [model.masks[c].expand(B, 1, H, W) if model.use_masks else None for c in range(N)]
     temporal = spatial = 0.0
     for s, d in enumerate(out.depth):
+        if out.poses is None:  # same-time spatial pairs only (at the finest depth scale, as below)
+            if s:
+                continue
+            depth = d.reshape(B, N, 1, H, W)
+            for c in range(N):
+                if not model.neighbors[c]:
+                    continue
+                for level in range(tc.spatial_levels):
+                    spatial = spatial + _spatial_reference(model, imgs, K, E, depth, mask, c, level, tc, out, frames)
+            continue
         depth = (d if s == 0 else F.interpolate(d, (H, W), mode='bilinear', align_corners=False)).reshape(B, N, 1, H, W)
         for c in range(N):
             target = imgs[:, c, 1]
@@ -174,25 +227,7 @@ def _per_camera_reference(model, batch, out, tc):
             if s or not model.neighbors[c]:
                 continue
             for level in range(tc.spatial_levels):
-                f = 2**level
-
-                def down(x, f=f):
-                    return x if f == 1 else F.avg_pool2d(x, f)
-                errs = []
-                for n in model.neighbors[c]:
-                    E_st = (E[n] @ invert_transform(E[c])).float()
-                    for k, P in ((0, torch.eye(4).expand(B, 4, 4)), (-1, out.poses[:, n, 0]), (1, out.poses[:, n, 1])):
-                        m_s = None if mask[n] is None else (down(mask[n]) > 0.5).float()
-                        w, v = warp_m(down(imgs[:, n, 1 + k]), down(depth[:, c]), _scale_K(K[:, c], f),
-                                      _scale_K(K[:, n], f), P @ E_st, m_s)
-                        err = photometric_error(w, down(target))
-                        errs.append(torch.where(v > 0, err, torch.full_like(err, INVALID)))
-                best, _ = torch.cat(errs, 1).min(1, keepdim=True)
-                h = best.shape[-2]
-                rows = torch.zeros_like(best)
-                rows[..., int(tc.crop_top * h):h - int(tc.crop_bottom * h), :] = 1.0
-                m_t = None if mask[c] is None else (down(mask[c]) > 0.5).float()
-                spatial = spatial + masked_mean(best, (best < INVALID).float() * rows, m_t)
+                spatial = spatial + _spatial_reference(model, imgs, K, E, depth, mask, c, level, tc, out, frames)
     return temporal / len(out.depth), tc.spatial_weight * spatial / tc.spatial_levels
 
 
@@ -237,6 +272,12 @@ def test_batched_rig_losses_equal_the_per_camera_definition(tiny_config, tmp_pat
     torch.manual_seed(0)
     temporal_0, _ = _per_camera_reference(model, batch, Forward(depth[:1], poses), cfg.train)
     assert fine == pytest.approx(temporal_0.item(), rel=1e-6) and fine != pytest.approx(temporal.item(), rel=1e-4)
+    # spatial_frames 1 (the polish): same-time pairs alone, without the pose net's ego-motion
+    terms_t = model.losses(batch, Forward(depth, None), frozenset({'spatial'}), spatial_frames=1)
+    same_time = terms_t['spatial'].item()
+    _, spatial_t = _per_camera_reference(model, batch, Forward(depth, None), cfg.train, frames=(0,))
+    assert same_time == pytest.approx(spatial_t.item(), rel=1e-6)
+    assert same_time != pytest.approx(spatial.item(), rel=1e-3)
 
 
 def test_the_hand_written_box_filter_backward_is_the_exact_adjoint():

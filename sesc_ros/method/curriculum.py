@@ -30,6 +30,12 @@ class Stage:
     def needs_depth(self) -> bool:
         return bool(self.losses & {'temporal', 'spatial', 'smooth'})
 
+    @property
+    def needs_poses(self) -> bool:
+        """Whether a step needs the pose net's ego-motion (not for same-time spatial pairs alone)."""
+        spatio_temporal = 'spatial' in self.losses and self.settings.spatial_frames != 1
+        return self.train_pose or spatio_temporal or bool(self.losses & {'temporal', 'pose_consistency'})
+
 
 # Stages 3 / 4 at 1200 / 900 steps: the errors still fall at 450 / 150 on both simulated rigs
 # (ddad6 0.084 m / 0.39 deg -> 0.061 m / 0.31 deg; stereo 0.019 m -> 0.009 m; docs/benchmarks.md).
@@ -104,6 +110,9 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             if over.schedule and over.schedule not in SCHEDULES:
                 raise MethodError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')
             schedule = over.schedule or schedule
+        if settings.spatial_frames not in (0, 1, 3):
+            raise MethodError(f'train.stages.{stage.name}.spatial_frames: {settings.spatial_frames} is not 1 '
+                              '(time t alone) or 3 / 0 (t-1, t, t+1)')
         if settings.steps <= 0:  # a stage that is off by default (polish) until given a length
             continue
         out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to))

@@ -74,7 +74,7 @@ def _scale_K(K: Tensor, f: int) -> Tensor:
 @dataclass
 class Forward:
     depth: list[Tensor] | None   # per scale (B*N, 1, h, w)
-    poses: Tensor                # (B, N, 2, 4, 4): T_{cam@k <- cam@0} for k = -1, +1
+    poses: Tensor | None         # (B, N, 2, 4, 4): T_{cam@k <- cam@0} for k = -1, +1; None when not asked for
 
 
 class SescModel(nn.Module):
@@ -150,9 +150,11 @@ class SescModel(nn.Module):
         return torch.stack([T_prev, T_next], 1).reshape(B, N, 2, 4, 4)
 
     def forward(self, batch: Batch, with_depth: bool = True, grad_pose: bool = True,
-                grad_depth: bool = True) -> Forward:
-        with torch.set_grad_enabled(grad_pose and torch.is_grad_enabled()), record_function('forward.pose_net'):
-            poses = self.predict_poses(batch)
+                grad_depth: bool = True, with_poses: bool = True) -> Forward:
+        poses = None
+        if with_poses:
+            with torch.set_grad_enabled(grad_pose and torch.is_grad_enabled()), record_function('forward.pose_net'):
+                poses = self.predict_poses(batch)
         depth = None
         if with_depth:
             imgs = batch.images.flatten(0, 1)
@@ -192,9 +194,13 @@ class SescModel(nn.Module):
         slots = torch.tensor([rank[c] * n_slots + 3 * self.neighbors[c].index(n) + when[k] for c, n, k in pairs],
                              device=dev)
         E_st = (E[..., n_idx, :, :] @ invert_transform(E[..., c_idx, :, :])).float()  # (P | B P, 4, 4)
-        eye = torch.eye(4, device=dev).expand(B, N, 4, 4)
-        P = torch.stack([eye, out.poses[:, :, 0].float(), out.poses[:, :, 1].float()], 2)  # frames t, t-1, t+1
-        T = P[:, n_idx, k_idx] @ E_st                                                       # (B, P, 4, 4)
+        if frames == (0,):  # same-time pairs only: the rig's transforms alone, no ego-motion
+            T = E_st.expand(B, *E_st.shape[-3:]) if E_st.dim() == 3 else E_st
+        else:
+            assert out.poses is not None, 'spatio-temporal pairs need the pose net'
+            eye = torch.eye(4, device=dev).expand(B, N, 4, 4)
+            P = torch.stack([eye, out.poses[:, :, 0].float(), out.poses[:, :, 1].float()], 2)  # frames t, t-1, t+1
+            T = P[:, n_idx, k_idx] @ E_st                                                       # (B, P, 4, 4)
 
         def rows(x: Tensor) -> Tensor:  # (B, P, ...) -> (P * B, ...), pair-major
             return x.transpose(0, 1).flatten(0, 1)
@@ -218,9 +224,11 @@ class SescModel(nn.Module):
                 slots, n_slots, (tc.crop_top, tc.crop_bottom), _down_mask(m_t, f), _down_mask(m_s, f))
         return spatial
 
-    def losses(self, batch: Batch, out: Forward, terms: frozenset[str], temporal_scales: int = 0) -> dict[str, Tensor]:
+    def losses(self, batch: Batch, out: Forward, terms: frozenset[str], temporal_scales: int = 0,
+               spatial_frames: int = 0) -> dict[str, Tensor]:
         """The loss ``terms`` of one batch; ``temporal_scales`` > 0 keeps the temporal term to that
-        many of the finest decoder scales (the coarse ones shape the depth decoder, not the poses)."""
+        many of the finest decoder scales (the coarse ones shape the depth decoder, not the poses);
+        ``spatial_frames`` 1 keeps the spatial term to same-time pairs (no ego-motion needed)."""
         tc = self.cfg.train
         B, N = batch.size
         result: dict[str, Tensor] = {}
@@ -229,6 +237,7 @@ class SescModel(nn.Module):
         if self.rig.sequences > 1 and terms & {'spatial', 'pose_consistency'}:
             result['sequence_residual'] = (tc.sequence_residual_weight * self.rig.residual_penalty()).float()
         if 'pose_consistency' in terms:
+            assert out.poses is not None, 'the pose-consistency term needs the pose net'
             with record_function('loss.pose_consistency'):
                 loss, parts = pose_consistency_loss(E, out.poses, self.ref_index, tc.pose_rot_weight,
                                                     self.pose_trans_weight)
@@ -242,11 +251,12 @@ class SescModel(nn.Module):
         masks = self.masks[:, None].expand(N, B, 1, H, W) if self.use_masks else None  # (N, B, 1, H, W)
         n_temporal = min(temporal_scales, len(out.depth)) if temporal_scales > 0 else len(out.depth)
         if 'temporal' in terms:
+            assert out.poses is not None, 'the temporal term needs the pose net'
             with record_function('loss.temporal'):
                 temporal = self._temporal(imgs, out, K, masks, n_temporal)
         if 'spatial' in terms:
             with record_function('loss.spatial'):
-                spatial = self._spatial(imgs, out, K, masks, E)
+                spatial = self._spatial(imgs, out, K, masks, E, (0,) if spatial_frames == 1 else (0, -1, 1))
         smooth = imgs.new_zeros(())
         for s, d in enumerate(out.depth):
             if 'smooth' in terms:

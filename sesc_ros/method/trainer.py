@@ -275,11 +275,12 @@ class Trainer:
         cached = stage.needs_depth and not stage.train_depth and not tc.learn_intrinsics  # depth net frozen
         forward = self.ddp if self.ddp is not None else self.model
         out = forward(batch, with_depth=stage.needs_depth and not cached, grad_pose=stage.train_pose,
-                      grad_depth=stage.train_depth)
+                      grad_depth=stage.train_depth, with_poses=stage.needs_poses)
         if cached:
             with record_function('forward.depth_net'):
                 out.depth = self.depth_cache.depth(self.model, samples, batch)
-        return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales), samples
+        return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales,
+                                 stage.settings.spatial_frames), samples
 
     def step(self) -> dict[str, float]:
         """One optimisation step of the current stage; returns its losses."""
