@@ -95,7 +95,7 @@ def main() -> None:
         final = extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), ref)
         results[name] = {'overrides': overrides, 'seconds': seconds, 'steps': trainer.global_step - start,
                          'stage_ends': trainer.stage_ends[ends0:], 'curve': curve,
-                         'final': [(e.name, e.translation_m, e.rotation_deg) for e in final],
+                         'final': [(e.name, e.translation_m, e.rotation_deg, e.position_error_m) for e in final],
                          'threads': torch.get_num_threads()}
         m, d = curve[-1][3:]
         print(f'{name:<16} {trainer.global_step - start:5d} steps {seconds:6.0f} s  final {m:.4f} m {d:.3f} deg  '

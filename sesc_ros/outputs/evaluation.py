@@ -1,5 +1,6 @@
-"""Extrinsic errors against ground truth (translation m, geodesic rotation deg, on T_{cam <- ref})
-and depth metrics (Abs Rel, Sq Rel, RMSE, delta < 1.25; metric, no median scaling)."""
+"""Extrinsic errors against ground truth (translation m, geodesic rotation deg, on T_{cam <- ref};
+each camera centre's error per axis of the reference camera's frame) and depth metrics (Abs Rel,
+Sq Rel, RMSE, delta < 1.25; metric, no median scaling)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,22 @@ import numpy as np
 
 from ..transforms import rotation_angle_deg
 
+AXES = ('x', 'y', 'z')  # the reference camera's frame: x right, y down, z along its optical axis
+
 
 @dataclass(frozen=True)
 class CameraError:
     name: str
     translation_m: float
     rotation_deg: float
+    # the camera centre's position in the reference frame, estimate minus truth (m): for a forward
+    # reference camera z is the direction of travel, where the along-track bias shows
+    position_error_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def _centre(E: np.ndarray) -> np.ndarray:
+    """Camera centre in the reference frame from T_{cam <- ref}."""
+    return -E[:3, :3].T @ E[:3, 3]
 
 
 def extrinsic_errors(pred: dict[str, np.ndarray], gt: dict[str, np.ndarray], reference: str) -> list[CameraError]:
@@ -26,8 +37,10 @@ def extrinsic_errors(pred: dict[str, np.ndarray], gt: dict[str, np.ndarray], ref
         if name not in pred:
             raise KeyError(f'camera {name!r} of the ground truth is not in the result')
         E = pred[name]
+        d = _centre(E) - _centre(E_gt)
         out.append(CameraError(name, float(np.linalg.norm(E[:3, 3] - E_gt[:3, 3])),
-                               rotation_angle_deg(E[:3, :3], E_gt[:3, :3])))
+                               rotation_angle_deg(E[:3, :3], E_gt[:3, :3]),
+                               (float(d[0]), float(d[1]), float(d[2]))))
     return out
 
 
@@ -37,13 +50,28 @@ def mean_errors(errors: list[CameraError]) -> tuple[float, float]:
     return float(np.mean([e.translation_m for e in errors])), float(np.mean([e.rotation_deg for e in errors]))
 
 
+def mean_abs_axis_errors(errors: list[CameraError]) -> tuple[float, float, float]:
+    """Mean absolute position error per reference-frame axis (m): which direction the error lies in."""
+    if not errors:
+        return 0.0, 0.0, 0.0
+    m = np.abs(np.array([e.position_error_m for e in errors])).mean(0)
+    return float(m[0]), float(m[1]), float(m[2])
+
+
 def format_table(errors: list[CameraError], title: str = '') -> str:
+    """Per camera: translation and rotation error, and the centre's error along the reference
+    frame's x / y / z in mm (the average row: mean absolute per axis)."""
     w = max([len(e.name) for e in errors] + [7])
     lines = [title] if title else []
-    lines.append(f'{"camera":<{w}}  {"trans [m]":>10}  {"rot [deg]":>10}')
-    lines += [f'{e.name:<{w}}  {e.translation_m:>10.4f}  {e.rotation_deg:>10.4f}' for e in errors]
+    lines.append(f'{"camera":<{w}}  {"trans [m]":>10}  {"rot [deg]":>10}  {"x / y / z in ref frame [mm]":>30}')
+
+    def axes(v: tuple[float, float, float], sign: str = '+') -> str:
+        return ' / '.join(f'{1000 * a:{sign}8.1f}' for a in v)
+
+    lines += [f'{e.name:<{w}}  {e.translation_m:>10.4f}  {e.rotation_deg:>10.4f}  {axes(e.position_error_m)}'
+              for e in errors]
     t, r = mean_errors(errors)
-    lines.append(f'{"average":<{w}}  {t:>10.4f}  {r:>10.4f}')
+    lines.append(f'{"average":<{w}}  {t:>10.4f}  {r:>10.4f}  {axes(mean_abs_axis_errors(errors), "")}')
     return '\n'.join(lines)
 
 
