@@ -25,6 +25,7 @@ import torch
 
 from sesc_ros.calibrate import choose_prior, ground_truth_for, ingest_bag
 from sesc_ros.config import load_config
+from sesc_ros.method.curriculum import hires_factor
 from sesc_ros.method.trainer import Trainer
 from sesc_ros.outputs.evaluation import extrinsic_errors, mean_errors
 from sesc_ros.outputs.groundtruth import read_ground_truth
@@ -49,7 +50,12 @@ def main() -> None:
     args = ap.parse_args()
     bag = Path(args.bag)
     cfg = load_config(args.config)
-    ing = ingest_bag(bag, cfg, progress=False)
+    specs = [(name, [s for s in sets.split(',') if s])
+             for name, _, sets in (spec.partition(':') for spec in args.variant or ['base:'])]
+    # ingest keeps the highest second resolution any variant's polish asks for (samples are shared)
+    hires = max(specs, key=lambda v: hires_factor(load_config(args.config, v[1]).train))
+    ing = ingest_bag(bag, load_config(args.config, hires[1]), progress=False)
+    ing.cfg = replace(ing.cfg, train=cfg.train)  # stages 1-3 (shared) with the config's own curriculum
     gt = ground_truth_for(read_ground_truth(bag / 'ground_truth.yaml'), ing.cams)
     names = [c.name for c in ing.cfg.cameras]
     prior = choose_prior(ing, names, True)
@@ -76,9 +82,7 @@ def main() -> None:
             trainer.save_checkpoint(cache3)
         cache = cache3
     results = {}
-    for spec in args.variant or ['base:']:
-        name, _, sets = spec.partition(':')
-        overrides = [s for s in sets.split(',') if s]
+    for name, overrides in specs:
         vcfg = replace(ing.cfg, train=load_config(args.config, overrides).train)  # cameras as resolved
         trainer = Trainer(vcfg, names, ing.samples, prior=prior)
         trainer.load_checkpoint(cache)

@@ -15,6 +15,7 @@ from .config import Config
 from .ingest.bag_health import BagHealth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
+from .method.curriculum import hires_factor
 from .method.distributed import DistContext, from_environment
 from .method.networks import select_device
 from .method.step_guard import TrainingDivergedError
@@ -64,7 +65,7 @@ def ingest_bag(bag: str | Path, cfg: Config, progress: bool = True) -> IngestedB
             bar.set_postfix(samples=len(samples), refresh=False)
             bar.refresh()
 
-        stats = replay(reader, cfg, cams, samples.append, progress=tick)
+        stats = replay(reader, cfg, cams, samples.append, progress=tick, hires=hires_factor(cfg.train))
         bar.close()
     resolved = replace(cfg, cameras=cams.cameras, reference=cams.reference)
     resolved.validate()

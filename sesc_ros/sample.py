@@ -20,10 +20,12 @@ class Sample:
     sequence: int = 0      # which drive / bag it came from (per-sequence residuals)
     turn: np.ndarray | None = None  # (N, 2) radians turned over [t-1, t] and [t, t+1] (|integral of the
     #                                 angular rates| between the stamps); None when the odometry gives none
+    hires: np.ndarray | None = None  # (N, f H, f W, 3) uint8 RGB of frame t at a stage's higher
+    #                                  resolution (train.stages.<s>.resolution = f); None without one
 
     @property
     def nbytes(self) -> int:
-        extra = self.turn.nbytes if self.turn is not None else 0
+        extra = sum(a.nbytes for a in (self.turn, self.hires) if a is not None)
         return int(self.images.nbytes + self.K.nbytes + self.dist.nbytes + extra)
 
 
@@ -37,13 +39,15 @@ class Batch:
     sequence: Tensor       # (B,) int64
     turn: Tensor | None = None      # (B, N, 2) radians turned (0 where unknown)
     has_turn: Tensor | None = None  # (B,) bool: the sample's odometry gives angular rates
+    hires: Tensor | None = None     # (B, N, 3, f H, f W) float in [0, 1]: frame t at a higher resolution
 
     @property
     def size(self) -> tuple[int, int]:
         return self.images.shape[0], self.images.shape[1]
 
 
-def collate(samples: list[Sample], device: torch.device) -> Batch:
+def collate(samples: list[Sample], device: torch.device, with_hires: bool = False) -> Batch:
+    """A batch on ``device``; ``with_hires``: also the samples' higher-resolution frame t."""
     imgs = torch.from_numpy(np.stack([s.images for s in samples])).to(device)
     imgs = imgs.permute(0, 1, 2, 5, 3, 4).float() / 255.0
     K = torch.from_numpy(np.stack([s.K for s in samples])).float().to(device)
@@ -56,4 +60,7 @@ def collate(samples: list[Sample], device: torch.device) -> Batch:
         zero = np.zeros_like(samples[0].dist)
         turn = torch.from_numpy(np.stack([s.turn if s.turn is not None else zero for s in samples])).float().to(device)
         has_turn = torch.tensor([s.turn is not None for s in samples], device=device)
-    return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn)
+    hires = None
+    if with_hires and all(s.hires is not None for s in samples):
+        hires = torch.from_numpy(np.stack([s.hires for s in samples])).to(device).permute(0, 1, 4, 2, 3).float() / 255.0
+    return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn, hires)

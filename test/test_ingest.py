@@ -72,6 +72,42 @@ def test_reduced_jpeg_decode_matches_a_full_decode(D):
     assert ImagePreparer(intr, 640, 480).reduce == 1  # training larger than the source: plain decode + resize
 
 
+def test_a_second_resolution_keeps_frame_t_at_it_and_trains_on_the_exact_area_mean():
+    """train.stages.polish.resolution 2: the preparer gives 2x images with the training K, and the
+    pipeline's samples hold frame t at 2x and every frame at the f x f mean (as the model pools)."""
+    from skimage import data as skdata
+
+    from sesc_ros.config import config_from_dict
+    from sesc_ros.method.curriculum import hires_factor
+
+    rgb = cv2.resize(skdata.astronaut(), (640, 384), interpolation=cv2.INTER_AREA)
+    intr = decode_camera_info(bm.camera_info_msg(np.array([[500.0, 0, 320], [0, 500, 192], [0, 0, 1]]), 640, 384,
+                                                 1, 'f', None))
+    prep = ImagePreparer(intr, 160, 96, hires=2)
+    assert prep(rgb).shape == (192, 320, 3) and np.allclose(prep.K, ImagePreparer(intr, 160, 96).K)
+    got = []
+    pipe = IngestPipeline(['a', 'b'], 'a', load_config().ingest, got.append, {'a': np.eye(3), 'b': np.eye(3)}, hires=2)
+    frames = [np.roll(prep(rgb), 7 * i, axis=1) for i in range(4)]
+    for i, img in enumerate(frames):
+        pipe.add_image('a', START + i * 10**8, img)
+        pipe.add_image('b', START + i * 10**8, img[::-1].copy())
+    for j in range(40):
+        pipe.add_velocity(START - 10**8 + j * 2 * 10**7, 5.0, 0.0)
+    pipe.finish()
+    assert got
+    s = got[0]
+    assert s.images.shape == (2, 3, 96, 160, 3) and s.hires.shape == (2, 192, 320, 3)
+    assert np.array_equal(s.hires[0], frames[1]) and np.array_equal(s.hires[1], frames[1][::-1])
+    pooled = frames[1].reshape(96, 2, 160, 2, 3).astype(float).mean((1, 3))
+    assert np.abs(s.images[0, 1].astype(float) - pooled).max() <= 0.5 + 1e-9
+    assert s.nbytes > s.images.nbytes + s.hires.nbytes - 1
+    # which resolution ingest keeps follows the curriculum
+    cams = [{'name': 'a'}, {'name': 'b'}]
+    assert hires_factor(config_from_dict({'cameras': cams}).train) == 1
+    polish = {'polish': {'steps': 10, 'resolution': 2, 'spatial_frames': 1}}
+    assert hires_factor(config_from_dict({'cameras': cams, 'train': {'stages': polish}}).train) == 2
+
+
 def _samples(path, cfg=None):
     cfg = cfg or load_config()
     out = []

@@ -177,6 +177,45 @@ def test_stage_1_is_a_short_fine_tune_from_shipped_networks_and_explicit_lengths
     assert got['end_to_end'].tol_deg > 0 and got['end_to_end'].tol_m > 0
 
 
+def test_only_an_extrinsics_only_same_time_stage_may_run_above_the_training_resolution():
+    import pytest
+
+    from sesc_ros.config import config_from_dict
+    from sesc_ros.method.curriculum import build_curriculum
+    from sesc_ros.method.errors import MethodError
+
+    def curriculum(stages):
+        return build_curriculum(config_from_dict({'train': {'stages': stages}}).train)
+
+    polish = curriculum({'polish': {'steps': 5, 'resolution': 2, 'spatial_frames': 1}})[-1]
+    assert polish.name == 'polish' and polish.settings.resolution == 2 and not polish.needs_poses
+    with pytest.raises(MethodError, match='extrinsics alone'):
+        curriculum({'extrinsics': {'resolution': 2, 'spatial_frames': 1}})
+    with pytest.raises(MethodError, match='spatial_frames=1'):
+        curriculum({'polish': {'steps': 5, 'resolution': 2}})
+    with pytest.raises(MethodError, match='not one of'):
+        curriculum({'polish': {'steps': 5, 'resolution': 3, 'spatial_frames': 1}})
+    with pytest.raises(MethodError, match='spatial_frames'):
+        curriculum({'polish': {'steps': 5, 'spatial_frames': 2}})
+
+
+def test_a_polish_at_twice_the_resolution_trains_the_extrinsics_alone(tiny_config):
+    stages = {**SHORT, 'polish': {'steps': 3, 'resolution': 2, 'spatial_frames': 1, 'lr_extrinsics': 1e-2}}
+    cfg = tiny_config(CAMS, {'stages': stages, 'checkpoint_every': 0, 'stage2_guard': False})
+    source = [dummy_sample(3, seed=i) for i in range(4)]
+    for i, smp in enumerate(source):
+        smp.hires = np.random.default_rng(i).integers(0, 255, (3, 128, 128, 3), dtype=np.uint8)
+    tr = Trainer(cfg, ['front', 'left', 'back'], source)
+    while tr.stage.name != 'polish':
+        tr.step()
+    nets, rig = _state(tr), tr.rig.as_numpy()
+    while not tr.finished:
+        tr.step()
+    after = _state(tr)
+    assert all(torch.equal(nets[k], after[k]) for k in nets if k.startswith(('depth_net', 'pose_net')))
+    assert not np.allclose(tr.rig.as_numpy()['left'], rig['left'])
+
+
 def test_a_stage_whose_extrinsics_stop_moving_ends_early_and_says_why(tiny_config):
     still = {'steps': 40, 'min_steps': 10, 'tol_deg': 0.5, 'tol_m': 0.5, 'lr_extrinsics': 1e-9}
     tr = _trainer(tiny_config, window=5, stages={**SHORT, 'monodepth': {'steps': 12, 'min_steps': 2, 'tol_deg': 1.0},

@@ -165,10 +165,11 @@ def _auto_neighbors(reader: BagReader, cams: list[CameraConfig], T_base: dict[st
 
 
 def replay(reader: BagReader, cfg: Config, cams: BagCameras, sink: Callable[[Sample], None],
-           progress: Callable[[int, int], None] | None = None) -> IngestStats:
-    """Every message of the bag in log-time order through the shared ingest pipeline."""
+           progress: Callable[[int, int], None] | None = None, hires: int = 1) -> IngestStats:
+    """Every message of the bag in log-time order through the shared ingest pipeline; ``hires``:
+    the pipeline's second resolution (``method.curriculum.hires_factor``)."""
     names = [c.name for c in cams.cameras]
-    pipeline = IngestPipeline(names, cams.reference, cfg.ingest, sink, levers=cams.levers)
+    pipeline = IngestPipeline(names, cams.reference, cfg.ingest, sink, levers=cams.levers, hires=hires)
     by_topic: dict[str, tuple[str, str]] = {}
     for c in cams.cameras:
         by_topic[c.image_topic] = ('image', c.name)
@@ -180,7 +181,8 @@ def replay(reader: BagReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
         if info is not None:
             try:
                 cams.camera_info[c.name] = decode_camera_info(info)
-                preparers[c.name] = ImagePreparer(cams.camera_info[c.name], cfg.model.width, cfg.model.height)
+                preparers[c.name] = ImagePreparer(cams.camera_info[c.name], cfg.model.width, cfg.model.height,
+                                                 hires)
             except DecodeError as exc:
                 raise BagError(f'cameras.{c.name}.info_topic: {exc}') from None
             pipeline.set_intrinsics(c.name, preparers[c.name].K)
@@ -212,7 +214,7 @@ def replay(reader: BagReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
                 elif kind == 'info':
                     if name not in preparers:
                         intr = cams.camera_info[name] = decode_camera_info(msg)
-                        preparers[name] = ImagePreparer(intr, cfg.model.width, cfg.model.height)
+                        preparers[name] = ImagePreparer(intr, cfg.model.width, cfg.model.height, hires)
                         pipeline.set_intrinsics(name, preparers[name].K)
                 else:
                     if name not in preparers:

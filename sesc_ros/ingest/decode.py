@@ -107,9 +107,14 @@ class ImagePreparer:
     maps built at that size; the result matches a full decode to within JPEG rounding.
     """
 
-    def __init__(self, intr: Intrinsics, width: int, height: int) -> None:
-        self.intr, self.width, self.height = intr, width, height
+    def __init__(self, intr: Intrinsics, width: int, height: int, hires: int = 1) -> None:
+        """``hires`` > 1: images come out at that multiple of (width, height), for a stage that
+        refines above the training resolution (the pipeline makes the training-size copy); ``K``
+        stays the training resolution's."""
+        self.intr, self.hires = intr, hires
         self.K = _scale_K(intr.K, width / intr.width, height / intr.height)
+        width, height = width * hires, height * hires
+        self.width, self.height = width, height
         self.reduce = max((r for r in (2, 4, 8) if intr.width % r == 0 and intr.height % r == 0
                            and intr.width // r >= width and intr.height // r >= height), default=1)
         self._maps = self._maps_reduced = None
@@ -123,7 +128,7 @@ class ImagePreparer:
                     K_r, intr.D, None, K_r, (intr.width // self.reduce, intr.height // self.reduce), cv2.CV_32FC1)
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
-        """A full-resolution (H, W, 3) image -> training resolution."""
+        """A full-resolution (H, W, 3) image -> training resolution (times ``hires``)."""
         h, w = rgb.shape[:2]
         if (w, h) != (self.intr.width, self.intr.height):
             raise DecodeError(f'image is {w}x{h} but its camera_info says {self.intr.width}x{self.intr.height}',
@@ -131,7 +136,8 @@ class ImagePreparer:
         return self._finish(rgb, self._maps)
 
     def from_message(self, msg, compressed: bool) -> np.ndarray:
-        """An Image / CompressedImage message -> (height, width, 3) uint8 RGB at training resolution."""
+        """An Image / CompressedImage message -> (height, width, 3) uint8 RGB at training resolution
+        (times ``hires``)."""
         if not compressed:
             return self(decode_image(msg))
         bgr = decode_compressed_bgr(msg, self.reduce)

@@ -13,6 +13,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from ..config import Config, IngestConfig
@@ -53,6 +54,7 @@ class IngestStats:
 class _RigFrame:
     stamps: np.ndarray      # (N,) per camera header stamps
     images: list[np.ndarray]
+    hires: list[np.ndarray] | None = None  # the same images at ``hires`` x the training resolution
 
 
 class VelocityBuffer:
@@ -169,10 +171,13 @@ class IngestPipeline:
 
     def __init__(self, names: list[str], reference: str, cfg: IngestConfig,
                  sink: Callable[[Sample], None], intrinsics: dict[str, np.ndarray] | None = None,
-                 levers: dict[str, np.ndarray] | None = None) -> None:
+                 levers: dict[str, np.ndarray] | None = None, hires: int = 1) -> None:
         """``levers``: each camera's position in the odometry's frame (from /tf_static), so that every
-        camera's translation is scaled to the distance it travels itself; without them, the vehicle's."""
+        camera's translation is scaled to the distance it travels itself; without them, the vehicle's.
+        ``hires`` > 1: images arrive at that multiple of the training resolution
+        (``ImagePreparer(..., hires)``); samples carry frame t at it and every frame at the training one."""
         self.names, self.cfg, self.sink = list(names), cfg, sink
+        self.hires = hires
         self.levers = [np.asarray(levers[n], float) if levers and n in levers else None for n in self.names]
         self.ref = self.names.index(reference)
         self.K: dict[str, np.ndarray] = dict(intrinsics or {})
@@ -211,7 +216,7 @@ class IngestPipeline:
             self._flush_waiting(final=False)
 
     def add_image(self, name: str, stamp: int, rgb: np.ndarray) -> None:
-        """``rgb``: already at the training resolution (see decode.ImagePreparer)."""
+        """``rgb``: already at the training resolution, times ``hires`` (see decode.ImagePreparer)."""
         with self._lock:
             self.stats.images[name] += 1
             if name not in self.K:
@@ -279,10 +284,17 @@ class IngestPipeline:
                     return
                 picks[n] = best
             else:
-                frame = _RigFrame(np.array([picks[n] for n in self.names], np.int64),
-                                  [self._pending[n].pop(picks[n]) for n in self.names])
+                frame = self._rig_frame(np.array([picks[n] for n in self.names], np.int64),
+                                        [self._pending[n].pop(picks[n]) for n in self.names])
                 self._last_used.update(picks)
                 self._add_frame(frame)
+
+    def _rig_frame(self, stamps: np.ndarray, images: list[np.ndarray]) -> _RigFrame:
+        if self.hires == 1:
+            return _RigFrame(stamps, images)
+        f = self.hires  # an integer factor: INTER_AREA is the exact f x f mean, as the model's pooling
+        small = [cv2.resize(im, (im.shape[1] // f, im.shape[0] // f), interpolation=cv2.INTER_AREA) for im in images]
+        return _RigFrame(stamps, small, images)
 
     def _add_frame(self, frame: _RigFrame) -> None:
         t = int(frame.stamps[self.ref])
@@ -335,5 +347,6 @@ class IngestPipeline:
         for i in range(n):
             images[i, 0], images[i, 1], images[i, 2] = prev.images[i], cur.images[i], nxt.images[i]
         K = np.stack([self.K[n] for n in self.names])
+        hires = np.stack(cur.hires) if cur.hires is not None else None
         self.stats.samples += 1
-        self.sink(Sample(images, K, dist, t0, v, w, turn=turn))
+        self.sink(Sample(images, K, dist, t0, v, w, turn=turn, hires=hires))

@@ -81,6 +81,30 @@ FINETUNE_STEPS = 150
 SCHEDULES = ('constant', 'cosine')
 
 
+RESOLUTIONS = (0, 1, 2, 4)
+
+
+def _check_resolution(stage: Stage, settings: StageConfig) -> None:
+    """A stage above the training resolution refines the extrinsics against frozen networks'
+    resized depth on same-time pairs: the input pipeline keeps frame t alone at that resolution."""
+    where = f'train.stages.{stage.name}.resolution'
+    if settings.resolution not in RESOLUTIONS:
+        raise MethodError(f'{where}: {settings.resolution} is not one of {RESOLUTIONS[1:]}')
+    if settings.resolution <= 1:
+        return
+    if stage.train_depth or stage.train_pose or stage.losses != frozenset({'spatial'}):
+        raise MethodError(f'{where}: only a stage that trains the extrinsics alone on the spatial term '
+                          '(polish) runs above the training resolution')
+    if settings.spatial_frames != 1:
+        raise MethodError(f'{where}: needs train.stages.{stage.name}.spatial_frames=1 (only frame t is kept '
+                          'at the higher resolution)')
+
+
+def hires_factor(train: TrainConfig) -> int:
+    """The input pipeline's second resolution, as a multiple of the training one (1: none)."""
+    return max([s.settings.resolution for s in build_curriculum(train)] + [1])
+
+
 def build_curriculum(train: TrainConfig) -> list[Stage]:
     """The table with the config's per-stage overrides applied and skipped stages removed."""
     for name in list(train.skip_stages) + list(train.stages):
@@ -113,6 +137,7 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
         if settings.spatial_frames not in (0, 1, 3):
             raise MethodError(f'train.stages.{stage.name}.spatial_frames: {settings.spatial_frames} is not 1 '
                               '(time t alone) or 3 / 0 (t-1, t, t+1)')
+        _check_resolution(stage, settings)
         if settings.steps <= 0:  # a stage that is off by default (polish) until given a length
             continue
         out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to))

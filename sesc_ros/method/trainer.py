@@ -271,7 +271,7 @@ class Trainer:
         picks = rng.integers(len(self.source), size=stage.settings.batch_size or tc.batch_size)
         samples = [self.source[int(i)] for i in picks]
         with record_function('collate'):
-            batch = collate(samples, self.device)
+            batch = collate(samples, self.device, with_hires=stage.settings.resolution > 1)
         cached = stage.needs_depth and not stage.train_depth and not tc.learn_intrinsics  # depth net frozen
         forward = self.ddp if self.ddp is not None else self.model
         out = forward(batch, with_depth=stage.needs_depth and not cached, grad_pose=stage.train_pose,
@@ -280,7 +280,7 @@ class Trainer:
             with record_function('forward.depth_net'):
                 out.depth = self.depth_cache.depth(self.model, samples, batch)
         return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales,
-                                 stage.settings.spatial_frames), samples
+                                 stage.settings.spatial_frames, max(stage.settings.resolution, 1)), samples
 
     def step(self) -> dict[str, float]:
         """One optimisation step of the current stage; returns its losses."""

@@ -37,6 +37,7 @@ from ..ingest.pipeline import IngestPipeline
 from ..ingest.rig_prior import RigPrior, choose_rig_prior, needs_tree, tree_complete
 from ..ingest.sample_buffer import SampleBuffer
 from ..ingest.tf_tree import Edges, add_transforms
+from ..method.curriculum import hires_factor
 from ..method.trainer import Trainer
 from ..method.trainer_thread import TrainerThread
 from ..outputs.overlay import overlay_pairs, render_overlay
@@ -150,7 +151,7 @@ class CalibratorNode(Node):
         for line in self.rig_prior.describe():
             self.get_logger().info(line)
         pipeline = IngestPipeline(self.names, self.reference, self.cfg.ingest, self.buffer.append,
-                                  levers=self.rig_prior.levers or None)
+                                  levers=self.rig_prior.levers or None, hires=hires_factor(self.cfg.train))
         for name, prep in self.preparers.items():
             pipeline.set_intrinsics(name, prep.K)
         self.pipeline = pipeline  # samples are buffered from here on
@@ -215,7 +216,8 @@ class CalibratorNode(Node):
         except DecodeError as exc:
             self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
             return
-        self.preparers[name] = ImagePreparer(intr, self.cfg.model.width, self.cfg.model.height)
+        self.preparers[name] = ImagePreparer(intr, self.cfg.model.width, self.cfg.model.height,
+                                             hires_factor(self.cfg.train))
         if self.pipeline is not None:
             self.pipeline.set_intrinsics(name, self.preparers[name].K)
 
