@@ -85,6 +85,8 @@ class StageConfig:
     batch_size: int = 0                    # rig samples per step in this stage; 0 = train.batch_size
     spatial_frames: int = 0                # the spatial term's source frames: 1 = time t alone (no
                                            # spatio-temporal pairs, no pose net); 0 = t-1, t, t+1
+    scale: str = ''                        # kept | free: whether the stage may change the rig's size
+                                           # (RMS camera distance); '' = the table's (kept in the polish)
     resolution: int = 0                    # 2 / 4: the spatial term at that multiple of the training
                                            # resolution (frozen networks' depth resized; needs
                                            # spatial_frames 1); 0 = the training resolution

@@ -4,6 +4,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 import torch
 from conftest import dummy_sample
 
@@ -214,6 +215,29 @@ def test_a_polish_at_twice_the_resolution_trains_the_extrinsics_alone(tiny_confi
     after = _state(tr)
     assert all(torch.equal(nets[k], after[k]) for k in nets if k.startswith(('depth_net', 'pose_net')))
     assert not np.allclose(tr.rig.as_numpy()['left'], rig['left'])
+
+
+def test_the_polish_keeps_the_rigs_size_unless_told_otherwise(tiny_config):
+    """Frozen depth and same-time views cannot tell a depth-scale error from a rig-scale one: the
+    polish may turn and shift the cameras but not grow or shrink the rig (scale: free lets it)."""
+    def polished(scale):
+        polish = {'steps': 6, 'lr_extrinsics': 2e-2, 'spatial_frames': 1, **({'scale': scale} if scale else {})}
+        cfg = tiny_config(CAMS, {'stages': {**SHORT, 'polish': polish}, 'checkpoint_every': 0, 'stage2_guard': False})
+        prior = {n: np.eye(4) for n in ('front', 'left', 'back')}
+        prior['left'][:3, 3] = [0.5, 0.0, 0.1]
+        prior['back'][:3, 3] = [0.0, 0.1, 2.0]
+        tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=prior)
+        while tr.stage.name != 'polish':
+            tr.step()
+        size, start = tr.rig.size(), tr.rig.as_numpy()['left'][:3, 3]
+        while not tr.finished:
+            tr.step()
+        return size, tr.rig.size(), np.linalg.norm(tr.rig.as_numpy()['left'][:3, 3] - start)
+
+    size, after, moved = polished('')
+    assert after == pytest.approx(size, rel=1e-9) and moved > 1e-3
+    size, after, _ = polished('free')
+    assert abs(after - size) > 1e-4
 
 
 def test_a_stage_whose_extrinsics_stop_moving_ends_early_and_says_why(tiny_config):

@@ -25,6 +25,9 @@ class Stage:
     #                                  pose net is blind to the rig's turning (Trainer._extend_finetune)
     average_window: bool = False     # end the stage at each camera's mean pose over its last train.window
     #                                  steps (iterate averaging: a constant rate jitters around the minimum)
+    keep_scale: bool = False         # hold the rig's size (RMS camera distance from the reference) where the
+    #                                  stage found it: frozen depth and same-time views cannot tell a depth
+    #                                  scale error from a rig scale error, only the velocity can (stages 3-4)
 
     @property
     def needs_depth(self) -> bool:
@@ -70,7 +73,7 @@ STAGES: tuple[Stage, ...] = (
     # steps) but jittered between 1 and 5 mm on the stereo pair: the stage ends at its last window's mean.
     Stage('polish', False, False, True, frozenset({'spatial'}), 'adam',
           StageConfig('polish', steps=0, lr_extrinsics=1e-3, batch_size=4, min_steps=MIN_STEPS_PHOTOMETRIC,
-                      tol_deg=TOL_DEG, tol_m=TOL_M), average_window=True),
+                      tol_deg=TOL_DEG, tol_m=TOL_M), average_window=True, keep_scale=True),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 # Stage 1 from networks this project trained (train.init_checkpoint) is a short fine-tune to the
@@ -125,20 +128,23 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             settings = replace(settings, steps=FINETUNE_STEPS)
             if train.finetune_min_yaw_gain > 0 and not (over is not None and over.steps):
                 extend_to = max(train.finetune_max_steps, FINETUNE_STEPS)
-        schedule = stage.schedule
+        schedule, keep_scale = stage.schedule, stage.keep_scale
         if over is not None:
-            changes = {k: v for k, v in over.__dict__.items() if k not in ('name', 'schedule') and v}
+            changes = {k: v for k, v in over.__dict__.items() if k not in ('name', 'schedule', 'scale') and v}
             if over.steps and not (over.tol_deg or over.tol_m):  # an explicit length is run to the end
                 changes.update(tol_deg=0.0, tol_m=0.0)
             settings = replace(settings, **changes)
             if over.schedule and over.schedule not in SCHEDULES:
                 raise MethodError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')
             schedule = over.schedule or schedule
+            if over.scale and over.scale not in ('kept', 'free'):
+                raise MethodError(f'train.stages.{stage.name}.scale: {over.scale!r} is not kept or free')
+            keep_scale = over.scale == 'kept' if over.scale else keep_scale
         if settings.spatial_frames not in (0, 1, 3):
             raise MethodError(f'train.stages.{stage.name}.spatial_frames: {settings.spatial_frames} is not 1 '
                               '(time t alone) or 3 / 0 (t-1, t, t+1)')
         _check_resolution(stage, settings)
         if settings.steps <= 0:  # a stage that is off by default (polish) until given a length
             continue
-        out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to))
+        out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to, keep_scale=keep_scale))
     return out

@@ -55,6 +55,20 @@ class LearnableRig(nn.Module):
                 self.euler[i] = matrix_to_euler(M[:3, :3])
                 self.translation[i] = M[:3, 3]
 
+    def size(self) -> float:
+        """The rig's scale: the RMS distance of the cameras from the reference (m)."""
+        if not self.others:
+            return 0.0
+        return float(self.translation.detach().square().sum(-1).mean().sqrt())
+
+    @torch.no_grad()
+    def set_size(self, size: float) -> None:
+        """Scale every camera's position about the reference to the rig size ``size`` (rotations and
+        directions kept)."""
+        now = self.size()
+        if now > 0.0 and size > 0.0:
+            self.translation.mul_(size / now)
+
     def stacked(self, sequence: Tensor | None = None) -> Tensor:
         """(N, 4, 4) in the order of ``names``; with ``sequence`` (B,) and residuals, (B, N, 4, 4)
         holding each sample's sequence-specific rig."""

@@ -87,6 +87,7 @@ class Trainer:
             self.model.pose_trans_weight = 0.0
         self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in self.rig.others if n not in no_prior})
         self.depth_cache = FrozenDepthCache()
+        self.rig_size = 0.0  # a stage that keeps the rig's scale holds it at this size (m); 0: free
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
         self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
@@ -132,6 +133,7 @@ class Trainer:
         for p in m.rig.parameters():  # (an empty residual table of a single drive never trains)
             p.requires_grad_(stage.train_extrinsics and any(p is q for q in rig_params) and p.numel() > 0)
         s = stage.settings
+        self.rig_size = m.rig.size() if stage.keep_scale and stage.train_extrinsics else 0.0  # 0: free
         groups = []
         if stage.train_depth:
             groups.append({'params': list(m.depth_net.parameters()), 'lr': s.lr_nets})
@@ -314,6 +316,8 @@ class Trainer:
                     torch.nn.utils.clip_grad_value_(params, tc.grad_clip)
                     self.optimizer.step()
                     fault = self.guard.update_fault(params, self.rig.translation.detach())
+                    if not fault and self.rig_size:
+                        self.rig.set_size(self.rig_size)
             if self.scheduler is not None and not fault:
                 self.scheduler.step()
         if fault:  # undone and counted; the caller sees the losses of the step that was not taken
@@ -339,6 +343,8 @@ class Trainer:
         if done:
             if stage.average_window:
                 self.rig.set_extrinsics(self.monitor.window_mean())
+                if self.rig_size:  # the mean of positions on a sphere lies just inside it
+                    self.rig.set_size(self.rig_size)
                 self.monitor.record(self.rig.as_numpy(), losses['total'])
             self.stage_ends.append(self._stage_end(stage, converged))
         with self._lock:
