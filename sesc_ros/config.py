@@ -88,8 +88,8 @@ class StageConfig:
     scale: str = ''                        # kept | free: whether the stage may change the rig's size
                                            # (RMS camera distance); '' = the table's (kept in the polish)
     resolution: int = 0                    # 2 / 4: the spatial term at that multiple of the training
-                                           # resolution (frozen networks' depth resized; needs
-                                           # spatial_frames 1); 0 = the training resolution
+                                           # resolution (frozen networks' depth resized; the polish
+                                           # only); 0 = the training resolution
 
 
 @dataclass

@@ -20,7 +20,7 @@ class Sample:
     sequence: int = 0      # which drive / bag it came from (per-sequence residuals)
     turn: np.ndarray | None = None  # (N, 2) radians turned over [t-1, t] and [t, t+1] (|integral of the
     #                                 angular rates| between the stamps); None when the odometry gives none
-    hires: np.ndarray | None = None  # (N, f H, f W, 3) uint8 RGB of frame t at a stage's higher
+    hires: np.ndarray | None = None  # (N, 3, f H, f W, 3) uint8 RGB, the same frames at a stage's higher
     #                                  resolution (train.stages.<s>.resolution = f); None without one
 
     @property
@@ -39,7 +39,7 @@ class Batch:
     sequence: Tensor       # (B,) int64
     turn: Tensor | None = None      # (B, N, 2) radians turned (0 where unknown)
     has_turn: Tensor | None = None  # (B,) bool: the sample's odometry gives angular rates
-    hires: Tensor | None = None     # (B, N, 3, f H, f W) float in [0, 1]: frame t at a higher resolution
+    hires: Tensor | None = None     # (B, N, 3, 3, f H, f W) float in [0, 1]: the frames at a higher resolution
 
     @property
     def size(self) -> tuple[int, int]:
@@ -62,5 +62,6 @@ def collate(samples: list[Sample], device: torch.device, with_hires: bool = Fals
         has_turn = torch.tensor([s.turn is not None for s in samples], device=device)
     hires = None
     if with_hires and all(s.hires is not None for s in samples):
-        hires = torch.from_numpy(np.stack([s.hires for s in samples])).to(device).permute(0, 1, 4, 2, 3).float() / 255.0
+        hires = torch.from_numpy(np.stack([s.hires for s in samples])).to(device)
+        hires = hires.permute(0, 1, 2, 5, 3, 4).float() / 255.0
     return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn, hires)

@@ -74,7 +74,7 @@ def test_reduced_jpeg_decode_matches_a_full_decode(D):
 
 def test_a_second_resolution_keeps_frame_t_at_it_and_trains_on_the_exact_area_mean():
     """train.stages.polish.resolution 2: the preparer gives 2x images with the training K, and the
-    pipeline's samples hold frame t at 2x and every frame at the f x f mean (as the model pools)."""
+    pipeline's samples hold their frames at 2x and at the f x f mean (as the model pools)."""
     from skimage import data as skdata
 
     from sesc_ros.config import config_from_dict
@@ -96,15 +96,16 @@ def test_a_second_resolution_keeps_frame_t_at_it_and_trains_on_the_exact_area_me
     pipe.finish()
     assert got
     s = got[0]
-    assert s.images.shape == (2, 3, 96, 160, 3) and s.hires.shape == (2, 192, 320, 3)
-    assert np.array_equal(s.hires[0], frames[1]) and np.array_equal(s.hires[1], frames[1][::-1])
+    assert s.images.shape == (2, 3, 96, 160, 3) and s.hires.shape == (2, 3, 192, 320, 3)
+    assert np.array_equal(s.hires[0, 1], frames[1]) and np.array_equal(s.hires[1, 1], frames[1][::-1])
+    assert np.array_equal(s.hires[0, 0], frames[0]) and np.array_equal(s.hires[0, 2], frames[2])
     pooled = frames[1].reshape(96, 2, 160, 2, 3).astype(float).mean((1, 3))
     assert np.abs(s.images[0, 1].astype(float) - pooled).max() <= 0.5 + 1e-9
     assert s.nbytes > s.images.nbytes + s.hires.nbytes - 1
     # which resolution ingest keeps follows the curriculum
     cams = [{'name': 'a'}, {'name': 'b'}]
     assert hires_factor(config_from_dict({'cameras': cams}).train) == 1
-    polish = {'polish': {'steps': 10, 'resolution': 2, 'spatial_frames': 1}}
+    polish = {'polish': {'steps': 10, 'resolution': 2}}
     assert hires_factor(config_from_dict({'cameras': cams, 'train': {'stages': polish}}).train) == 2
 
 

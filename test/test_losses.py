@@ -289,8 +289,8 @@ def test_the_hand_written_box_filter_backward_is_the_exact_adjoint():
 
 
 def test_the_spatial_term_at_twice_the_resolution_is_the_same_term_on_resized_inputs(tiny_config):
-    """resolution 2 (the polish above the training resolution): the samples' frame t at 2x, the
-    frozen depth resized to it and K scaled, exactly as a 2x model computes the same-time term."""
+    """resolution 2 (the polish above the training resolution): the samples' frames at 2x, the
+    frozen depth resized to it, K scaled and the ego-motion as it is, exactly as a 2x model computes it."""
     import pytest
     from conftest import dummy_sample
 
@@ -305,21 +305,22 @@ def test_the_spatial_term_at_twice_the_resolution_is_the_same_term_on_resized_in
     prior['b'][:3, 3], prior['c'][:3, 3] = [-0.4, 0.02, 0.0], [-0.8, 0.0, 0.05]
     samples = [dummy_sample(3, seed=s) for s in (1, 2)]
     for i, s in enumerate(samples):
-        s.hires = np.random.default_rng(10 + i).integers(0, 255, (3, 128, 128, 3), dtype=np.uint8)
+        s.hires = np.random.default_rng(10 + i).integers(0, 255, (3, 3, 128, 128, 3), dtype=np.uint8)
     model = SescModel(tiny_config(cams), LearnableRig(list('abc'), 'a', prior=prior))
     batch = collate(samples, torch.device('cpu'), with_hires=True)
-    assert batch.hires.shape == (2, 3, 3, 128, 128) and collate(samples, torch.device('cpu')).hires is None
+    assert batch.hires.shape == (2, 3, 3, 3, 128, 128) and collate(samples, torch.device('cpu')).hires is None
     depth = 4.0 + 8.0 * torch.rand(6, 1, 64, 64, generator=torch.Generator().manual_seed(3))
-    got = model.losses(batch, Forward([depth], None), frozenset({'spatial'}), spatial_frames=1, resolution=2)
-
+    poses = torch.eye(4).repeat(2, 3, 2, 1, 1)
+    poses[..., 2, 3] = torch.tensor([-0.4, 0.4])
     big = SescModel(tiny_config(cams, model={'height': 128, 'width': 128}), LearnableRig(list('abc'), 'a', prior=prior))
-    frames = batch.hires[:, :, None].expand(-1, -1, 3, -1, -1, -1)
-    batch2 = Batch(frames, _scale_K(batch.K, 0.5), batch.dist, batch.speed, batch.yaw_rate, batch.sequence)
+    batch2 = Batch(batch.hires, _scale_K(batch.K, 0.5), batch.dist, batch.speed, batch.yaw_rate, batch.sequence)
     depth2 = F.interpolate(depth, (128, 128), mode='bilinear', align_corners=False)
-    want = big.losses(batch2, Forward([depth2], None), frozenset({'spatial'}), spatial_frames=1)
-    assert got['spatial'].item() == pytest.approx(want['spatial'].item(), rel=1e-6)
-    low = model.losses(batch, Forward([depth], None), frozenset({'spatial'}), spatial_frames=1)
-    assert low['spatial'].item() != pytest.approx(got['spatial'].item(), rel=1e-3)
+    for frames, p in ((1, None), (0, poses)):
+        got = model.losses(batch, Forward([depth], p), frozenset({'spatial'}), spatial_frames=frames, resolution=2)
+        want = big.losses(batch2, Forward([depth2], p), frozenset({'spatial'}), spatial_frames=frames)
+        assert got['spatial'].item() == pytest.approx(want['spatial'].item(), rel=1e-6)
+        low = model.losses(batch, Forward([depth], p), frozenset({'spatial'}), spatial_frames=frames)
+        assert low['spatial'].item() != pytest.approx(got['spatial'].item(), rel=1e-5)  # not the 1x term
     # samples ingested without the second resolution: a clear error, not a silent 1x term
     with pytest.raises(MethodError, match='ingested'):
         model.losses(collate(samples, torch.device('cpu')), Forward([depth], None), frozenset({'spatial'}),

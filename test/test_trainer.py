@@ -178,7 +178,7 @@ def test_stage_1_is_a_short_fine_tune_from_shipped_networks_and_explicit_lengths
     assert got['end_to_end'].tol_deg > 0 and got['end_to_end'].tol_m > 0
 
 
-def test_only_an_extrinsics_only_same_time_stage_may_run_above_the_training_resolution():
+def test_only_an_extrinsics_only_spatial_stage_may_run_above_the_training_resolution():
     import pytest
 
     from sesc_ros.config import config_from_dict
@@ -192,8 +192,6 @@ def test_only_an_extrinsics_only_same_time_stage_may_run_above_the_training_reso
     assert polish.name == 'polish' and polish.settings.resolution == 2 and not polish.needs_poses
     with pytest.raises(MethodError, match='extrinsics alone'):
         curriculum({'extrinsics': {'resolution': 2, 'spatial_frames': 1}})
-    with pytest.raises(MethodError, match='spatial_frames=1'):
-        curriculum({'polish': {'steps': 5, 'resolution': 2}})
     with pytest.raises(MethodError, match='not one of'):
         curriculum({'polish': {'steps': 5, 'resolution': 3, 'spatial_frames': 1}})
     with pytest.raises(MethodError, match='spatial_frames'):
@@ -201,11 +199,11 @@ def test_only_an_extrinsics_only_same_time_stage_may_run_above_the_training_reso
 
 
 def test_a_polish_at_twice_the_resolution_trains_the_extrinsics_alone(tiny_config):
-    stages = {**SHORT, 'polish': {'steps': 3, 'resolution': 2, 'spatial_frames': 1, 'lr_extrinsics': 1e-2}}
+    stages = {**SHORT, 'polish': {'steps': 3, 'resolution': 2, 'lr_extrinsics': 1e-2}}
     cfg = tiny_config(CAMS, {'stages': stages, 'checkpoint_every': 0, 'stage2_guard': False})
     source = [dummy_sample(3, seed=i) for i in range(4)]
     for i, smp in enumerate(source):
-        smp.hires = np.random.default_rng(i).integers(0, 255, (3, 128, 128, 3), dtype=np.uint8)
+        smp.hires = np.random.default_rng(i).integers(0, 255, (3, 3, 128, 128, 3), dtype=np.uint8)
     tr = Trainer(cfg, ['front', 'left', 'back'], source)
     while tr.stage.name != 'polish':
         tr.step()

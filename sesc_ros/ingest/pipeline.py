@@ -175,7 +175,7 @@ class IngestPipeline:
         """``levers``: each camera's position in the odometry's frame (from /tf_static), so that every
         camera's translation is scaled to the distance it travels itself; without them, the vehicle's.
         ``hires`` > 1: images arrive at that multiple of the training resolution
-        (``ImagePreparer(..., hires)``); samples carry frame t at it and every frame at the training one."""
+        (``ImagePreparer(..., hires)``); samples carry their frames at both."""
         self.names, self.cfg, self.sink = list(names), cfg, sink
         self.hires = hires
         self.levers = [np.asarray(levers[n], float) if levers and n in levers else None for n in self.names]
@@ -347,6 +347,10 @@ class IngestPipeline:
         for i in range(n):
             images[i, 0], images[i, 1], images[i, 2] = prev.images[i], cur.images[i], nxt.images[i]
         K = np.stack([self.K[n] for n in self.names])
-        hires = np.stack(cur.hires) if cur.hires is not None else None
+        hires = None
+        if cur.hires is not None:
+            hires = np.empty((n, 3, *cur.hires[0].shape), np.uint8)
+            for i in range(n):
+                hires[i, 0], hires[i, 1], hires[i, 2] = prev.hires[i], cur.hires[i], nxt.hires[i]
         self.stats.samples += 1
         self.sink(Sample(images, K, dist, t0, v, w, turn=turn, hires=hires))

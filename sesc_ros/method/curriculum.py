@@ -88,8 +88,8 @@ RESOLUTIONS = (0, 1, 2, 4)
 
 
 def _check_resolution(stage: Stage, settings: StageConfig) -> None:
-    """A stage above the training resolution refines the extrinsics against frozen networks'
-    resized depth on same-time pairs: the input pipeline keeps frame t alone at that resolution."""
+    """A stage above the training resolution refines the extrinsics against the frozen networks'
+    resized depth (their ego-motion as it is): it trains nothing else."""
     where = f'train.stages.{stage.name}.resolution'
     if settings.resolution not in RESOLUTIONS:
         raise MethodError(f'{where}: {settings.resolution} is not one of {RESOLUTIONS[1:]}')
@@ -98,9 +98,6 @@ def _check_resolution(stage: Stage, settings: StageConfig) -> None:
     if stage.train_depth or stage.train_pose or stage.losses != frozenset({'spatial'}):
         raise MethodError(f'{where}: only a stage that trains the extrinsics alone on the spatial term '
                           '(polish) runs above the training resolution')
-    if settings.spatial_frames != 1:
-        raise MethodError(f'{where}: needs train.stages.{stage.name}.spatial_frames=1 (only frame t is kept '
-                          'at the higher resolution)')
 
 
 def hires_factor(train: TrainConfig) -> int:

@@ -208,12 +208,11 @@ class SescModel(nn.Module):
             return x.transpose(0, 1).flatten(0, 1)
 
         # gathers along one leading dim (index_select copies whole images; fancy indexing was 4x slower)
-        n_frames = imgs.shape[2]  # 3 frames (t-1, t, t+1), or frame t alone (a higher-resolution stage)
-        frames = imgs.permute(1, 2, 0, 3, 4, 5).reshape(N * n_frames, B, *imgs.shape[3:])   # (camera, frame), b
-        k_frame = torch.tensor([n_frames // 2 + k for _, _, k in pairs], device=dev)
+        frames = imgs.permute(1, 2, 0, 3, 4, 5).reshape(N * 3, B, *imgs.shape[3:])   # (camera, frame), b
+        k_frame = torch.tensor([1 + k for _, _, k in pairs], device=dev)
         targets = torch.tensor(list(rank), device=dev)  # cameras with neighbours, in rank order
-        target = frames.index_select(0, targets * n_frames + n_frames // 2).flatten(0, 1)
-        sources = frames.index_select(0, n_idx * n_frames + k_frame).flatten(0, 1)
+        target = frames.index_select(0, targets * 3 + 1).flatten(0, 1)
+        sources = frames.index_select(0, n_idx * 3 + k_frame).flatten(0, 1)
         depth = out.depth[0].reshape(B, N, 1, H, W).transpose(0, 1)
         d_t = depth.index_select(0, c_idx).flatten(0, 1)
         K_t, K_s = rows(K[:, c_idx]), rows(K[:, n_idx])
@@ -228,9 +227,9 @@ class SescModel(nn.Module):
         return spatial
 
     def _spatial_hires(self, batch: Batch, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor,
-                       f: int) -> Tensor:
-        """The same-time spatial term at ``f`` x the training resolution: frame t of ``batch.hires``,
-        the finest depth (and the masks) resized to it, the intrinsics scaled to match."""
+                       f: int, frames: tuple[int, ...]) -> Tensor:
+        """The spatial term at ``f`` x the training resolution: ``batch.hires``, the finest depth (and
+        the masks) resized to it, the intrinsics scaled to match, the ego-motion as it is."""
         if batch.hires is None or batch.hires.shape[-1] != f * batch.images.shape[-1]:
             raise MethodError(f'a stage at {f}x the training resolution needs samples ingested with it '
                               '(train.stages.<stage>.resolution is read when the bag or topics are ingested)')
@@ -239,15 +238,14 @@ class SescModel(nn.Module):
         depth = F.interpolate(out.depth[0], (H, W), mode='bilinear', align_corners=False)
         masks_h = None if masks is None else F.interpolate(masks.flatten(0, 1), (H, W), mode='nearest').reshape(
             *masks.shape[:2], 1, H, W)
-        return self._spatial(batch.hires[:, :, None], Forward([depth], None), _scale_K(K, 1.0 / f), masks_h, E, (0,))
+        return self._spatial(batch.hires, Forward([depth], out.poses), _scale_K(K, 1.0 / f), masks_h, E, frames)
 
     def losses(self, batch: Batch, out: Forward, terms: frozenset[str], temporal_scales: int = 0,
                spatial_frames: int = 0, resolution: int = 1) -> dict[str, Tensor]:
         """The loss ``terms`` of one batch; ``temporal_scales`` > 0 keeps the temporal term to that
         many of the finest decoder scales (the coarse ones shape the depth decoder, not the poses);
         ``spatial_frames`` 1 keeps the spatial term to same-time pairs (no ego-motion needed);
-        ``resolution`` > 1 computes the spatial term on ``batch.hires`` (same-time pairs) with the
-        depth resized to it."""
+        ``resolution`` > 1 computes the spatial term on ``batch.hires`` with the depth resized to it."""
         tc = self.cfg.train
         B, N = batch.size
         result: dict[str, Tensor] = {}
@@ -275,10 +273,11 @@ class SescModel(nn.Module):
                 temporal = self._temporal(imgs, out, K, masks, n_temporal)
         if 'spatial' in terms:
             with record_function('loss.spatial'):
+                frames = (0,) if spatial_frames == 1 else (0, -1, 1)
                 if resolution > 1:
-                    spatial = self._spatial_hires(batch, out, K, masks, E, resolution)
+                    spatial = self._spatial_hires(batch, out, K, masks, E, resolution, frames)
                 else:
-                    spatial = self._spatial(imgs, out, K, masks, E, (0,) if spatial_frames == 1 else (0, -1, 1))
+                    spatial = self._spatial(imgs, out, K, masks, E, frames)
         smooth = imgs.new_zeros(())
         for s, d in enumerate(out.depth):
             if 'smooth' in terms:
