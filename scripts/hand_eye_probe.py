@@ -49,7 +49,7 @@ def main() -> None:
     ing = ingest_bag(bag, cfg, progress=False)
     gt = ground_truth_for(read_ground_truth(bag / 'ground_truth.yaml'), ing.cams).extrinsics()
     names = [c.name for c in ing.cfg.cameras]
-    two = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=['extrinsics', 'end_to_end']))
+    two = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=['extrinsics', 'end_to_end', 'polish']))
     tr = Trainer(two, names, ing.samples)
     tr.load_checkpoint(args.checkpoint)
     st2, ref = tr.stage2, tr.model.ref_index

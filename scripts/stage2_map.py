@@ -42,7 +42,7 @@ def main() -> None:
     others = [n for n in names if n != ing.cfg.reference_name]
     prior = choose_prior(ing, names, True)
     for guard in (False, True):
-        train = replace(ing.cfg.train, stage2_guard=guard, skip_stages=['extrinsics', 'end_to_end'])
+        train = replace(ing.cfg.train, stage2_guard=guard, skip_stages=['extrinsics', 'end_to_end', 'polish'])
         run = replace(ing.cfg, train=train)
         trainer = Trainer(run, names, ing.samples, prior=prior)
         start = _errors(trainer.rig.as_numpy(), gt, others)

@@ -40,10 +40,10 @@ def main() -> None:
     ing = ingest_bag(bag, cfg, progress=False)
     gt = ground_truth_for(read_ground_truth(bag / 'ground_truth.yaml'), ing.cams).extrinsics()
     names = [c.name for c in ing.cfg.cameras]
-    two = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=['extrinsics', 'end_to_end']))
+    two = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=['extrinsics', 'end_to_end', 'polish']))
     tr = Trainer(two, names, ing.samples)
     tr.load_checkpoint(args.checkpoint)  # a stages 1-2 checkpoint; continue with stage 3 alone
-    tr.cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=['end_to_end']))
+    tr.cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=['end_to_end', 'polish']))
     tr.stages = build_curriculum(tr.cfg.train)
     tr.stage_index, tr.stage_step, tr.optimizer = 2, 0, None
 

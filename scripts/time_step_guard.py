@@ -9,7 +9,7 @@ from sesc_ros.method.trainer import Trainer
 
 
 def main() -> None:
-    cfg = load_config('config/ddad6.yaml', ['train.skip_stages=[monodepth,rotation,end_to_end]'])
+    cfg = load_config('config/ddad6.yaml', ['train.skip_stages=[monodepth,rotation,end_to_end,polish]'])
     ing = ingest_bag('bags/ddad6_sample', cfg, progress=False)
     tr = Trainer(ing.cfg, [c.name for c in ing.cfg.cameras], ing.samples[:20], prior=ing.cams.prior_extrinsics())
     for _ in range(3):  # warm-up

@@ -286,7 +286,7 @@ def main() -> None:
     ing = ingest_bag(bag, cfg, progress=False)
     gt = ground_truth_for(read_ground_truth(bag / 'ground_truth.yaml'), ing.cams).extrinsics()
     names = [c.name for c in ing.cfg.cameras]
-    tr = Trainer(replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=['extrinsics', 'end_to_end'])),
+    tr = Trainer(replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=['extrinsics', 'end_to_end', 'polish'])),
                  names, ing.samples)
     if ck.exists():
         tr.load_checkpoint(ck)

@@ -15,8 +15,11 @@ DEMO_BAG = 'bags/ddad6_sample'
 DEMO_CONFIG = 'config/ddad6.yaml'
 # Stage lengths sized so that the demo finishes in about 10 minutes on 2 CPU cores; stage 1 starts
 # from the shipped networks checkpoint (see docs/checkpoints.md for the command that trains it).
+# Without the polish: 150 of its steps in place of stage 4 took the demo from 0.131 m / 0.47 deg to
+# 0.119 m / 0.53 deg in 34 s more (docs/benchmarks.md "The polish as a default stage").
 DEMO_OVERRIDES = ['train.stages.monodepth.steps=150', 'train.stages.rotation.steps=600',
-                  'train.stages.extrinsics.steps=450', 'train.stages.end_to_end.steps=150']
+                  'train.stages.extrinsics.steps=450', 'train.stages.end_to_end.steps=150',
+                  'train.skip_stages=[polish]']
 
 
 def _demo(args: argparse.Namespace) -> int:

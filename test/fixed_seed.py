@@ -16,7 +16,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = Path(__file__).with_name('data') / 'fixed_seed_reference.json'
-SHORT = {'monodepth': {'steps': 3}, 'rotation': {'steps': 3}, 'extrinsics': {'steps': 3}, 'end_to_end': {'steps': 2}}
+SHORT = {'monodepth': {'steps': 3}, 'rotation': {'steps': 3}, 'extrinsics': {'steps': 3}, 'end_to_end': {'steps': 2},
+         'polish': {'steps': 2}}
 
 
 def _run(trainer) -> dict:

@@ -23,7 +23,8 @@ from sesc_ros.transforms import rotation_angle_deg
 TINY = ['model.height=64', 'model.width=64', 'model.encoder_channels=[8,8,8,8,8]',
         'model.decoder_channels=[8,8,8,8,8]', 'model.scales=1', 'train.checkpoint_every=0',
         'train.stages.monodepth.steps=2', 'train.stages.rotation.steps=3', 'train.stages.extrinsics.steps=3',
-        'train.stages.end_to_end.steps=2', 'train.sequence_residuals=true', 'train.threads=1',
+        'train.stages.end_to_end.steps=2', 'train.stages.polish.steps=2', 'train.sequence_residuals=true',
+        'train.threads=1',
         'train.skip_stages=[monodepth]']
 STEPS = 8
 
@@ -136,7 +137,7 @@ def test_per_drive_residuals_recover_a_3cm_difference_across_two_ranks(fleet, tm
     out = tmp_path / 'res'
     sets = ['train.threads=1', 'train.sequence_residuals=true', 'train.checkpoint_every=0',
             'train.stages.monodepth.steps=100', 'train.stages.rotation.steps=50',
-            'train.stages.extrinsics.steps=600', 'train.skip_stages=[end_to_end]']
+            'train.stages.extrinsics.steps=600', 'train.skip_stages=[end_to_end,polish]']
     run = _torchrun(['calibrate', *map(str, fleet), '--config', str(ROOT / 'config' / 'stereo.yaml'),
                      '--out', str(out), '--quiet', *_sets(sets)], tmp_path)
     assert run.returncode == 0, run.stderr[-3000:]

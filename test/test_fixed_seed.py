@@ -10,6 +10,8 @@ tolerances, the pose-consistency terms of stages 3-4 did not (a deliberately dif
 Re-recorded in session 9 (issue 14): the tiny rig has no prior, so its stage 3 now moves the
 translations at the travel rate and stages 3-4 leave the pose-consistency translation term out;
 its stages 1-2 and the whole sample-bag run (a /tf_static prior) matched the old reference exactly.
+Extended in session 11, when the polish became a default stage: the four stages' steps matched the
+old reference exactly and the polish's steps were appended.
 """
 
 import json

@@ -103,7 +103,7 @@ def test_stage2_recovers_rotations_from_exact_motion(tiny_config):
     rig = ddad6()
     names = [c.name for c in rig.cameras]
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
-                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end']})
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end', 'polish']})
     trainer = Trainer(cfg, names, [dummy_sample(len(names))])
     trainer.stage2.motion = torch.from_numpy(_exact_motion(rig, seconds=16.0, n=48))
     start = trainer.rig.as_numpy()
@@ -125,7 +125,7 @@ def test_stage2_keeps_the_start_when_ego_motion_fits_no_rigid_rig(tiny_config):
     rig = ddad6()
     names = [c.name for c in rig.cameras]
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
-                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end'],
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end', 'polish'],
                        'stages': {'rotation': {'steps': 150}}})  # the verdict, not convergence
     trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())
     P = _exact_motion(rig, seconds=16.0, n=48)
@@ -159,7 +159,7 @@ def test_stage2_keeps_the_start_when_the_pose_net_is_blind_to_turning(tiny_confi
     rig = ddad6()
     names = [c.name for c in rig.cameras]
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
-                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end'],
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end', 'polish'],
                        'stages': {'rotation': {'steps': 150}}})  # the verdict, not convergence
     P, yaw = _exact_motion(rig, seconds=16.0, n=48, with_yaw=True)
     # a net that predicts one fixed rotation axis, its angle set to the odometry's (rotation_from_odometry)

@@ -24,7 +24,7 @@ def test_a_stereo_baseline_is_recovered_from_zero_translation(drive):
     """A 4 s drive, the shipped networks fine-tuned for 100 steps, 300 steps of stage 3: measured
     0.554 m for the true 0.540 (its component along the optical axis is the one still off, 8 cm)."""
     cfg = load_config(str(ROOT / 'config' / 'stereo.yaml'),
-                      ['ingest.use_prior=false', 'train.threads=2', 'train.skip_stages=[end_to_end]',
+                      ['ingest.use_prior=false', 'train.threads=2', 'train.skip_stages=[end_to_end,polish]',
                        'train.stages.monodepth.steps=100', 'train.stages.rotation.steps=50',
                        f'train.stages.extrinsics.steps={STEPS}', 'train.checkpoint_every=0'])
     ing = ingest_bag(drive, cfg, progress=False)

@@ -36,7 +36,8 @@ def _params(save_dir):
     return node_params(['node.input_qos=reliable', 'node.min_samples=25', 'node.publish_rate_hz=10.0',
                         f'node.save_dir={save_dir}', 'node.after_convergence=idle',
                         'train.stages.monodepth.steps=10', 'train.stages.rotation.steps=50',
-                        'train.stages.extrinsics.steps=5', 'train.stages.end_to_end.steps=3'])
+                        'train.stages.extrinsics.steps=5', 'train.stages.end_to_end.steps=3',
+                        'train.stages.polish.steps=2'])
 
 
 def test_node_end_to_end(tmp_path):

@@ -35,7 +35,7 @@ def _noisy_motion(rig, traj: Trajectory, n: int, seed: int = 0) -> torch.Tensor:
 def _stage2(tiny_config, rig, motion: torch.Tensor, guard: bool = True) -> Trainer:
     names = [c.name for c in rig.cameras]
     cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
-                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end'], 'stage2_guard': guard,
+                      {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end', 'polish'], 'stage2_guard': guard,
                        'stages': {'rotation': {'steps': 150}}})
     trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=rig.extrinsics())  # an exact start
     trainer.stage2.motion = motion

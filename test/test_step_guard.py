@@ -16,7 +16,7 @@ STAGES = {'extrinsics': {'steps': 30}}
 
 def _trainer(tiny_config, **train):
     cfg = tiny_config(CAMS, {'stages': STAGES, 'checkpoint_every': 0,
-                             'skip_stages': ['monodepth', 'rotation', 'end_to_end'], **train})
+                             'skip_stages': ['monodepth', 'rotation', 'end_to_end', 'polish'], **train})
     return Trainer(cfg, ['front', 'left'], [dummy_sample(2, seed=i) for i in range(4)])
 
 
@@ -83,7 +83,7 @@ def test_calibrate_saves_the_last_good_state_and_says_it_diverged(tmp_path, caps
                    progress=False)
     sets = ['model.height=64', 'model.width=64', 'model.encoder_channels=[8,8,8,8,8]',
             'model.decoder_channels=[8,8,8,8,8]', 'model.scales=1', 'train.checkpoint_every=0',
-            'train.skip_stages=[monodepth,rotation,end_to_end]', 'train.stages.extrinsics.steps=20',
+            'train.skip_stages=[monodepth,rotation,end_to_end,polish]', 'train.stages.extrinsics.steps=20',
             'train.stages.extrinsics.lr_extrinsics=1e7', 'train.max_bad_steps=4']
     rc = main(['calibrate', str(bag), '--out', str(tmp_path / 'out'), '--quiet',
                *[a for s in sets for a in ('--set', s)]])

@@ -13,7 +13,8 @@ from sesc_ros.method.trainer_thread import TrainerThread
 
 CAMS = [{'name': 'front', 'neighbors': ['left']}, {'name': 'left', 'neighbors': ['front']},
         {'name': 'back', 'backward': True}]
-SHORT = {'monodepth': {'steps': 3}, 'rotation': {'steps': 3}, 'extrinsics': {'steps': 3}, 'end_to_end': {'steps': 2}}
+SHORT = {'monodepth': {'steps': 3}, 'rotation': {'steps': 3}, 'extrinsics': {'steps': 3}, 'end_to_end': {'steps': 2},
+         'polish': {'steps': 2}}
 
 
 def _trainer(tiny_config, tmp_path=None, **train):
@@ -77,7 +78,7 @@ def test_rotation_angle_from_odometry_except_in_a_stage_1_from_scratch(tiny_conf
         return used
 
     scratch = angle_source(_trainer(tiny_config))
-    assert scratch == {'monodepth': False, 'rotation': True, 'extrinsics': True, 'end_to_end': True}
+    assert scratch == {'monodepth': False, 'rotation': True, 'extrinsics': True, 'end_to_end': True, 'polish': True}
     _trainer(tiny_config).save_networks(tmp_path / 'nets.pt')
     tuned = angle_source(_trainer(tiny_config, init_checkpoint=str(tmp_path / 'nets.pt')))
     assert all(tuned.values())
@@ -215,9 +216,9 @@ def test_a_polish_at_twice_the_resolution_trains_the_extrinsics_alone(tiny_confi
     assert not np.allclose(tr.rig.as_numpy()['left'], rig['left'])
 
 
-def test_the_polish_keeps_the_rigs_size_unless_told_otherwise(tiny_config):
-    """Frozen depth and same-time views cannot tell a depth-scale error from a rig-scale one: the
-    polish may turn and shift the cameras but not grow or shrink the rig (scale: free lets it)."""
+def test_a_polish_with_the_scale_kept_holds_the_rigs_size_and_the_default_does_not(tiny_config):
+    """Frozen depth and same-time views cannot tell a depth-scale error from a rig-scale one:
+    scale kept lets the polish turn and shift the cameras but not grow or shrink the rig."""
     def polished(scale):
         polish = {'steps': 6, 'lr_extrinsics': 2e-2, 'spatial_frames': 1, **({'scale': scale} if scale else {})}
         cfg = tiny_config(CAMS, {'stages': {**SHORT, 'polish': polish}, 'checkpoint_every': 0, 'stage2_guard': False})
@@ -232,9 +233,9 @@ def test_the_polish_keeps_the_rigs_size_unless_told_otherwise(tiny_config):
             tr.step()
         return size, tr.rig.size(), np.linalg.norm(tr.rig.as_numpy()['left'][:3, 3] - start)
 
-    size, after, moved = polished('')
+    size, after, moved = polished('kept')
     assert after == pytest.approx(size, rel=1e-9) and moved > 1e-3
-    size, after, _ = polished('free')
+    size, after, _ = polished('')  # the default: free (on ddad6 its along-track correction changes the size)
     assert abs(after - size) > 1e-4
 
 
@@ -249,7 +250,7 @@ def test_a_stage_whose_extrinsics_stop_moving_ends_early_and_says_why(tiny_confi
     assert ends['extrinsics']['early'] and ends['extrinsics']['steps'] == 10 < ends['extrinsics']['cap'] == 40
     assert 'converged early' in ends['extrinsics']['reason']
     assert not ends['end_to_end']['early'] and 'cap of 2 steps' in ends['end_to_end']['reason']
-    assert tr.global_step == 12 + 3 + 10 + 2
+    assert ends['polish']['steps'] == 2 and tr.global_step == 12 + 3 + 10 + 2 + 2
 
 
 def test_frozen_depth_is_cached_per_sample_equal_to_the_net_and_bounded(tiny_config):
@@ -361,14 +362,18 @@ def test_a_fine_tune_goes_on_while_the_pose_net_is_blind_to_the_turning(tiny_con
     assert stage_1(resumed)['steps'] == 6 and resumed.finetune_gains == [0.3, 0.6, 0.9]
 
 
-def test_polish_is_off_by_default_trains_the_extrinsics_alone_and_continues_a_finished_run(tiny_config, tmp_path):
-    """train.stages.polish.steps=N adds the extrinsics-only stage after stage 4: frozen networks,
-    the spatial term, 4 samples a step; a finished calibration resumed with it runs just that stage."""
+def test_the_polish_trains_the_extrinsics_alone_and_continues_a_run_finished_without_it(tiny_config, tmp_path):
+    """The polish (default, 400 steps) is the extrinsics-only stage after stage 4: frozen networks,
+    the spatial term, 4 samples a step; a calibration finished without it, resumed, runs just that stage."""
     import pytest
 
+    from sesc_ros.config import TrainConfig
+    from sesc_ros.method.curriculum import build_curriculum
     from sesc_ros.method.errors import MethodError
 
-    done = _trainer(tiny_config, tmp_path)
+    default = build_curriculum(TrainConfig())
+    assert [s.name for s in default][-2:] == ['end_to_end', 'polish'] and default[-1].settings.steps == 400
+    done = _trainer(tiny_config, tmp_path, skip_stages=['polish'])
     assert [s.name for s in done.stages] == ['monodepth', 'rotation', 'extrinsics', 'end_to_end']
     done.run()
     done.save_checkpoint()

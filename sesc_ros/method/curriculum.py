@@ -40,9 +40,9 @@ class Stage:
         return self.train_pose or spatio_temporal or bool(self.losses & {'temporal', 'pose_consistency'})
 
 
-# Stages 3 / 4 at 1200 / 900 steps: the errors still fall at 450 / 150 on both simulated rigs
-# (ddad6 0.084 m / 0.39 deg -> 0.061 m / 0.31 deg; stereo 0.019 m -> 0.009 m; docs/benchmarks.md).
-# ddad6 reaches 0.040 m / 0.26 deg at 2400 / 1800, twice the time again.
+# Stages 3 / 4 / polish at 1200 / 300 / 400 steps (session 11, docs/benchmarks.md "The polish as the
+# default"): against 1200 / 900 / - on two held-out ddad6 drives 0.063 / 0.066 m -> 0.042 / 0.043 m
+# in 320 s less training, on three stereo drives 4.8 -> 4.3 mm mean (one drive worse: 3.9 -> 9.5 mm).
 # Early stop: a stage that trains the extrinsics ends before its cap once no camera moved more than
 # tol_deg / tol_m over the last train.window steps (after min_steps); docs/benchmarks.md has the curve.
 TOL_ROTATION_DEG = 0.001  # stage 2: full-batch and noise-free, so a small change means a stationary point
@@ -62,18 +62,20 @@ STAGES: tuple[Stage, ...] = (
           StageConfig('extrinsics', steps=1200, lr_nets=2e-4, lr_extrinsics=1e-3, min_steps=MIN_STEPS_PHOTOMETRIC,
                       tol_deg=TOL_DEG, tol_m=TOL_M)),
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
-          'adam', StageConfig('end_to_end', steps=900, lr_nets=1e-5, lr_extrinsics=1e-4,
+          'adam', StageConfig('end_to_end', steps=300, lr_nets=1e-5, lr_extrinsics=1e-4,
                               min_steps=MIN_STEPS_PHOTOMETRIC, tol_deg=TOL_DEG_END_TO_END, tol_m=TOL_M_END_TO_END)),
-    # Not in the paper, off by default (0 steps; train.stages.polish.steps=N runs it): the extrinsics
-    # alone against the frozen networks' spatial term, 4 samples a step. On the ddad6 bench drive it
-    # took a finished default calibration from 0.063 m / 0.34 deg to 0.041 m / 0.24 deg in 400 steps,
-    # where stage 4's 900 steps bought 5 mm; with the pose-consistency term added it drifted to
-    # 0.075 m / 0.64 deg (docs/benchmarks.md, scripts/extrinsics_polish_probe.py).
-    # A constant rate travelled further than a cosine decay (ddad6: 0.041 against 0.050 m after 400
-    # steps) but jittered between 1 and 5 mm on the stereo pair: the stage ends at its last window's mean.
+    # Not in the paper: the extrinsics alone against the frozen networks' spatial term, 4 samples a
+    # step. On the ddad6 bench drive it took a finished default calibration from 0.063 m / 0.34 deg to
+    # 0.041 m / 0.24 deg in 400 steps, where stage 4's 900 steps bought 5 mm; with the
+    # pose-consistency term added it drifted to 0.075 m / 0.64 deg (docs/benchmarks.md,
+    # scripts/extrinsics_polish_probe.py). A constant rate travelled further than a cosine decay
+    # (ddad6: 0.041 against 0.050 m after 400 steps) but jittered between 1 and 5 mm on the stereo
+    # pair: the stage ends at its last window's mean. Measured and not the default: same-time pairs
+    # alone (spatial_frames 1: along-track 7 mm off on a stereo drive) and a kept rig size (scale
+    # kept: ddad6 0.063 m instead of 0.043 m; its along-track correction changes the rig's size).
     Stage('polish', False, False, True, frozenset({'spatial'}), 'adam',
-          StageConfig('polish', steps=0, lr_extrinsics=1e-3, batch_size=4, min_steps=MIN_STEPS_PHOTOMETRIC,
-                      tol_deg=TOL_DEG, tol_m=TOL_M), average_window=True, keep_scale=True),
+          StageConfig('polish', steps=400, lr_extrinsics=1e-3, batch_size=4, min_steps=MIN_STEPS_PHOTOMETRIC,
+                      tol_deg=TOL_DEG, tol_m=TOL_M), average_window=True),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 # Stage 1 from networks this project trained (train.init_checkpoint) is a short fine-tune to the

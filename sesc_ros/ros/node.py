@@ -195,7 +195,7 @@ class CalibratorNode(Node):
         if checkpoint:
             trainer.load_checkpoint(checkpoint)
             self.get_logger().info(f'resumed from {checkpoint} at step {trainer.global_step}')
-        refine = self.cfg.train.stages.get('end_to_end')
+        refine = self.cfg.train.stages.get(trainer.stages[-1].name)  # the last stage re-opens (the polish)
         steps = 0
         if self.cfg.node.after_convergence == 'refine':
             steps = refine.steps if refine and refine.steps else 300
