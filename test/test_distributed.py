@@ -26,7 +26,7 @@ TINY = ['model.height=64', 'model.width=64', 'model.encoder_channels=[8,8,8,8,8]
         'train.stages.end_to_end.steps=2', 'train.stages.polish.steps=2', 'train.sequence_residuals=true',
         'train.threads=1',
         'train.skip_stages=[monodepth]']
-STEPS = 8
+STEPS = 3 + 3 + 2 + 2  # stages 2, 3, 4 and the polish (stage 1 skipped)
 
 
 def _sets(values):
