@@ -86,7 +86,7 @@ class StageConfig:
     spatial_frames: int = 0                # the spatial term's source frames: 1 = time t alone (no
                                            # spatio-temporal pairs, no pose net); 0 = t-1, t, t+1
     scale: str = ''                        # kept | free: whether the stage may change the rig's size
-                                           # (RMS camera distance); '' = the table's (kept in the polish)
+                                           # (RMS camera distance); '' = the table's (free everywhere)
     resolution: int = 0                    # 2 / 4: the spatial term at that multiple of the training
                                            # resolution (frozen networks' depth resized; the polish
                                            # only); 0 = the training resolution

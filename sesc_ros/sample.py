@@ -46,10 +46,14 @@ class Batch:
         return self.images.shape[0], self.images.shape[1]
 
 
+def _frames(arrays: list[np.ndarray], device: torch.device) -> Tensor:
+    """(N, 3, H, W, 3) uint8 per sample -> (B, N, 3, 3, H, W) float in [0, 1] on ``device``."""
+    return torch.from_numpy(np.stack(arrays)).to(device).permute(0, 1, 2, 5, 3, 4).float() / 255.0
+
+
 def collate(samples: list[Sample], device: torch.device, with_hires: bool = False) -> Batch:
-    """A batch on ``device``; ``with_hires``: also the samples' higher-resolution frame t."""
-    imgs = torch.from_numpy(np.stack([s.images for s in samples])).to(device)
-    imgs = imgs.permute(0, 1, 2, 5, 3, 4).float() / 255.0
+    """A batch on ``device``; ``with_hires``: also the samples' frames at the higher resolution."""
+    imgs = _frames([s.images for s in samples], device)
     K = torch.from_numpy(np.stack([s.K for s in samples])).float().to(device)
     dist = torch.from_numpy(np.stack([s.dist for s in samples])).float().to(device)
     speed = torch.tensor([s.speed for s in samples], dtype=torch.float32, device=device)
@@ -62,6 +66,5 @@ def collate(samples: list[Sample], device: torch.device, with_hires: bool = Fals
         has_turn = torch.tensor([s.turn is not None for s in samples], device=device)
     hires = None
     if with_hires and all(s.hires is not None for s in samples):
-        hires = torch.from_numpy(np.stack([s.hires for s in samples])).to(device)
-        hires = hires.permute(0, 1, 2, 5, 3, 4).float() / 255.0
+        hires = _frames([s.hires for s in samples], device)
     return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn, hires)

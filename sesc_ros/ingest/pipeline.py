@@ -57,6 +57,14 @@ class _RigFrame:
     hires: list[np.ndarray] | None = None  # the same images at ``hires`` x the training resolution
 
 
+def _triplet(prev: list[np.ndarray], cur: list[np.ndarray], nxt: list[np.ndarray]) -> np.ndarray:
+    """(N, 3, H, W, 3) uint8: each camera's frames t-1, t, t+1, one copy of each image, no temporaries."""
+    out = np.empty((len(cur), 3, *cur[0].shape), np.uint8)
+    for i in range(len(cur)):
+        out[i, 0], out[i, 1], out[i, 2] = prev[i], cur[i], nxt[i]
+    return out
+
+
 class VelocityBuffer:
     """Time-sorted (stamp, speed, angular rates) with interpolation, distance and turn integration."""
 
@@ -343,14 +351,10 @@ class IngestPipeline:
         dist, turned = self.velocity.travel(a, b, self.levers * 2)
         dist = dist.reshape(2, n).T
         turn = turned.reshape(2, n).T if self.velocity.gives_yaw_rate else None
-        images = np.empty((n, 3, *cur.images[0].shape), np.uint8)  # one copy of each image, no temporaries
-        for i in range(n):
-            images[i, 0], images[i, 1], images[i, 2] = prev.images[i], cur.images[i], nxt.images[i]
+        images = _triplet(prev.images, cur.images, nxt.images)
         K = np.stack([self.K[n] for n in self.names])
         hires = None
         if cur.hires is not None:
-            hires = np.empty((n, 3, *cur.hires[0].shape), np.uint8)
-            for i in range(n):
-                hires[i, 0], hires[i, 1], hires[i, 2] = prev.hires[i], cur.hires[i], nxt.hires[i]
+            hires = _triplet(prev.hires, cur.hires, nxt.hires)
         self.stats.samples += 1
         self.sink(Sample(images, K, dist, t0, v, w, turn=turn, hires=hires))

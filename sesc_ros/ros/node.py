@@ -67,6 +67,7 @@ class CalibratorNode(Node):
         self.buffer = SampleBuffer(int(self.cfg.ingest.max_buffer_mb * 1e6), self.cfg.ingest.buffer_policy)
         self.pipeline: IngestPipeline | None = None  # built once the rig's start (and lever arms) is known
         self.preparers: dict[str, ImagePreparer] = {}
+        self.hires = hires_factor(self.cfg.train)  # a second image resolution the curriculum asks for (1: none)
         self.last_image: dict[str, float] = {}
         self.last_velocity: tuple[float, float] | None = None  # (speed, wall time)
         self.callback_seconds: collections.deque[float] = collections.deque(maxlen=100_000)  # image callbacks
@@ -151,7 +152,7 @@ class CalibratorNode(Node):
         for line in self.rig_prior.describe():
             self.get_logger().info(line)
         pipeline = IngestPipeline(self.names, self.reference, self.cfg.ingest, self.buffer.append,
-                                  levers=self.rig_prior.levers or None, hires=hires_factor(self.cfg.train))
+                                  levers=self.rig_prior.levers or None, hires=self.hires)
         for name, prep in self.preparers.items():
             pipeline.set_intrinsics(name, prep.K)
         self.pipeline = pipeline  # samples are buffered from here on
@@ -216,8 +217,7 @@ class CalibratorNode(Node):
         except DecodeError as exc:
             self.get_logger().warn(f'{name}: {exc}', throttle_duration_sec=5.0)
             return
-        self.preparers[name] = ImagePreparer(intr, self.cfg.model.width, self.cfg.model.height,
-                                             hires_factor(self.cfg.train))
+        self.preparers[name] = ImagePreparer(intr, self.cfg.model.width, self.cfg.model.height, self.hires)
         if self.pipeline is not None:
             self.pipeline.set_intrinsics(name, self.preparers[name].K)
 
