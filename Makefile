@@ -15,8 +15,8 @@ demo: setup
 	@$(VENV)/bin/sesc demo
 
 test: setup
-	$(VENV)/bin/ruff check sesc_ros test scripts
+	$(VENV)/bin/ruff check sesc_ros test scripts launch
 	$(PY) -m pytest -q test
 
 lint: setup
-	$(VENV)/bin/ruff check sesc_ros test scripts
+	$(VENV)/bin/ruff check sesc_ros test scripts launch

@@ -6,10 +6,11 @@
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
+
+from launch import LaunchDescription
 
 
 def generate_launch_description():
@@ -18,7 +19,8 @@ def generate_launch_description():
     params = PythonExpression(["'", os.path.join(share, 'config', ''), "' + '", preset, "' + '.yaml'"])
     return LaunchDescription([
         DeclareLaunchArgument('preset', default_value='ddad6', description='config/<preset>.yaml'),
-        DeclareLaunchArgument('use_sim_time', default_value='false', description='true when playing a bag with --clock'),
+        DeclareLaunchArgument('use_sim_time', default_value='false',
+                              description='true when playing a bag with --clock'),
         Node(package='sesc_ros', executable='calibrator', name='calibrator', output='screen',
              parameters=[params, {'use_sim_time': LaunchConfiguration('use_sim_time')}]),
     ])

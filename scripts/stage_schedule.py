@@ -4,13 +4,13 @@
                                               [--json OUT.json] [--cache START.pt] [--after-stage3]
 
 Stages 1 and 2 run once with the config (their state is kept in ``--cache``, default
-``<BAG>/after_stage2.pt``, and reused on the next call); each variant then continues from that
-state with its ``--set``-style overrides (e.g. ``train.stages.extrinsics.lr_extrinsics=3e-3``)
-and runs the remaining stages to their end, recording the mean errors against the bag's
-ground_truth.yaml every 25 steps. With ``--after-stage3`` stage 3 too runs once with the config
-(``<BAG>/after_stage3.pt``) and the variants differ from stage 4 on: for schedules of stage 4 and
-the polish, without paying stage 3 per variant. The figures behind docs/benchmarks.md's schedule
-sections.
+``<BAG>/after_stage2.pt``, and reused on the next call; the stage-3 state is named after it);
+each variant then continues from that state with its ``--set``-style overrides (e.g.
+``train.stages.extrinsics.lr_extrinsics=3e-3``) and runs the remaining stages to their end,
+recording the mean errors against the bag's ground_truth.yaml every 25 steps. With
+``--after-stage3`` stage 3 too runs once with the config (``<BAG>/after_stage3.pt``) and the
+variants differ from stage 4 on: for schedules of stage 4 and the polish, without paying stage 3
+per variant. The figures behind docs/benchmarks.md's schedule sections.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def main() -> None:
               f'error {_errors(trainer, gt, ref)}', flush=True)
         trainer.save_checkpoint(cache)
     if args.after_stage3:
-        cache3 = cache.with_name('after_stage3.pt')
+        cache3 = cache.with_name(cache.name.replace('stage2', 'stage3'))
         if not cache3.exists():
             trainer = Trainer(ing.cfg, names, ing.samples, prior=prior)
             trainer.load_checkpoint(cache)

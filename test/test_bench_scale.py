@@ -36,3 +36,28 @@ def test_true_depth_and_motion_put_the_along_track_minimum_at_the_true_position(
     assert set(result['cameras']) == {'right'}  # the reference camera is not scanned
     curve = right['true rotations; spatial (t); true depth, true motion']['loss']
     assert curve[0] > curve[len(curve) // 2] < curve[-1]  # a minimum, not the edge of a flat curve
+
+
+def test_the_polishs_depth_scale_takes_a_short_depth_to_the_velocitys_scale(drive):
+    """train.stages.polish.depth_scale camera: under metric ego-motion the temporal term moves each
+    camera's learned scale until a frozen depth 6 % short is metric again (the spatial term then sets
+    the baselines at that scale)."""
+    import torch
+
+    from sesc_ros.bench.scale import simulated_truth
+    from sesc_ros.method.model import Forward
+
+    cfg = config_from_dict({'model': {'height': 64, 'width': 192}})
+    truth = simulated_truth(str(drive), cfg, every=1)
+    model, batch = truth.trainer.model, truth.batch
+    model.scale_depth = True
+    short = Forward([truth.true_depth.flatten(0, 1) * 0.94], truth.true_motion)
+    opt = torch.optim.Adam([model.depth_log_scale], lr=0.01)
+    for _ in range(100):
+        opt.zero_grad()
+        model.losses(batch, short, frozenset({'temporal'}))['temporal'].backward()
+        opt.step()
+    scales = model.depth_scales()
+    assert set(scales) == {'left', 'right'}
+    for name, s in scales.items():
+        assert s * 0.94 == pytest.approx(1.0, abs=0.02), (name, s)

@@ -398,3 +398,31 @@ def test_the_polish_trains_the_extrinsics_alone_and_continues_a_run_finished_wit
     other = _trainer(tiny_config, tmp_path, stages={**SHORT, 'polish': {'steps': 3}}, skip_stages=['rotation'])
     with pytest.raises(MethodError, match='differ from the configured curriculum'):
         other.load_checkpoint(tmp_path / 'checkpoint.pt')
+
+
+def test_stage_2_turns_the_cameras_about_their_own_centres_unless_told_to_keep_t(tiny_config):
+    """Stage 2 changes rotations alone. By default each camera's centre in the reference frame
+    stays where the start put it (t follows the new rotation); with stage2_keep translation, t stays
+    and the centre swings about the reference."""
+    def after_stage_2(keep):
+        stages = {**SHORT, 'rotation': {'steps': 3, 'lr_extrinsics': 0.5}}
+        cfg = tiny_config(CAMS, {'stages': stages, 'checkpoint_every': 0, 'stage2_guard': False,
+                                 'stage2_keep': keep})
+        prior = {n: np.eye(4) for n in ('front', 'left', 'back')}
+        prior['left'][:3, 3] = [0.5, 0.0, 0.1]
+        prior['back'][:3, 3] = [0.0, 0.1, 2.0]
+        tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=prior)
+        while tr.stage.name != 'extrinsics':
+            tr.step()
+        return prior, tr.rig.as_numpy()
+
+    def centre(T):
+        return -T[:3, :3].T @ T[:3, 3]
+
+    prior, E = after_stage_2('position')
+    for n in ('left', 'back'):
+        assert not np.allclose(E[n][:3, :3], prior[n][:3, :3], atol=1e-4), n  # stage 2 turned it
+        assert np.allclose(centre(E[n]), centre(prior[n]), atol=1e-9), n
+    prior, E = after_stage_2('translation')
+    assert np.allclose(E['back'][:3, 3], prior['back'][:3, 3], atol=1e-12)
+    assert not np.allclose(centre(E['back']), centre(prior['back']), atol=1e-3)

@@ -92,7 +92,10 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
     # a run may be continued by stages added after its own (e.g. polish on a finished calibration)
     if configured[:done] != state['stages']:
         raise MethodError(f'{path}: checkpoint stages {state["stages"]} differ from the configured curriculum')
-    _load_weights(tr.model, state['model'], path, 'checkpoint')
+    weights = dict(state['model'])
+    # written before the polish learned a depth scale: none learned
+    weights.setdefault('depth_log_scale', torch.zeros_like(tr.model.depth_log_scale))
+    _load_weights(tr.model, weights, path, 'checkpoint')
     tr.stage_index, tr.stage_step, tr.global_step, tr.samples_seen = (int(v) for v in state['progress'])
     tr.optimizer = None
     if not tr.finished and state['optimizer'] and not finished_before:

@@ -28,6 +28,9 @@ class Stage:
     keep_scale: bool = False         # hold the rig's size (RMS camera distance from the reference) where the
     #                                  stage found it: frozen depth and same-time views cannot tell a depth
     #                                  scale error from a rig scale error, only the velocity can (stages 3-4)
+    learn_depth_scale: bool = False  # the frozen depth times a learned scale per camera, set by the temporal
+    #                                  term (metric through the velocity): the spatial term then sets every
+    #                                  baseline at the velocity's scale, not at the frozen depth's
 
     @property
     def needs_depth(self) -> bool:
@@ -97,9 +100,25 @@ def _check_resolution(stage: Stage, settings: StageConfig) -> None:
         raise MethodError(f'{where}: {settings.resolution} is not one of {RESOLUTIONS[1:]}')
     if settings.resolution <= 1:
         return
-    if stage.train_depth or stage.train_pose or stage.losses != frozenset({'spatial'}):
+    if stage.train_depth or stage.train_pose or (stage.losses - {'temporal'}) != frozenset({'spatial'}):
         raise MethodError(f'{where}: only a stage that trains the extrinsics alone on the spatial term '
                           '(polish) runs above the training resolution')
+
+
+def _with_depth_scale(stage: Stage, choice: str) -> Stage:
+    """``train.stages.<stage>.depth_scale``: camera adds the temporal term (at the finest scale, all
+    it needs to set a scale) and the per-camera depth scale; fixed removes both."""
+    where = f'train.stages.{stage.name}.depth_scale'
+    if choice not in ('', 'camera', 'fixed'):
+        raise MethodError(f'{where}: {choice!r} is not camera or fixed')
+    if choice == 'camera' and not stage.learn_depth_scale:
+        if stage.train_depth or 'spatial' not in stage.losses:
+            raise MethodError(f'{where}: camera needs a stage with the depth net frozen and the spatial term')
+        settings = replace(stage.settings, temporal_scales=stage.settings.temporal_scales or 1)
+        return replace(stage, learn_depth_scale=True, losses=stage.losses | {'temporal'}, settings=settings)
+    if choice == 'fixed' and stage.learn_depth_scale:
+        return replace(stage, learn_depth_scale=False, losses=stage.losses - {'temporal'})
+    return stage
 
 
 def hires_factor(train: TrainConfig) -> int:
@@ -129,7 +148,8 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
                 extend_to = max(train.finetune_max_steps, FINETUNE_STEPS)
         schedule, keep_scale = stage.schedule, stage.keep_scale
         if over is not None:
-            changes = {k: v for k, v in over.__dict__.items() if k not in ('name', 'schedule', 'scale') and v}
+            changes = {k: v for k, v in over.__dict__.items()
+                       if k not in ('name', 'schedule', 'scale', 'depth_scale') and v}
             if over.steps and not (over.tol_deg or over.tol_m):  # an explicit length is run to the end
                 changes.update(tol_deg=0.0, tol_m=0.0)
             settings = replace(settings, **changes)
@@ -139,6 +159,7 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             if over.scale and over.scale not in ('kept', 'free'):
                 raise MethodError(f'train.stages.{stage.name}.scale: {over.scale!r} is not kept or free')
             keep_scale = over.scale == 'kept' if over.scale else keep_scale
+            stage = _with_depth_scale(stage, over.depth_scale)
         if settings.spatial_frames not in (0, 1, 3):
             raise MethodError(f'train.stages.{stage.name}.spatial_frames: {settings.spatial_frames} is not 1 '
                               '(time t alone) or 3 / 0 (t-1, t, t+1)')

@@ -99,6 +99,11 @@ class SescModel(nn.Module):
         # SESC(I): per-camera corrections (log fx, log fy, cx / W, cy / H) to the CameraInfo intrinsics;
         # zero is the CameraInfo, and they are used only with train.learn_intrinsics
         self.intrinsics_delta = nn.Parameter(torch.zeros(len(rig.names), 4))
+        # Per-camera log depth scale on the frozen depth (Stage.learn_depth_scale, the polish): the
+        # temporal term sets it at the velocity's metric scale, so the spatial term's baselines follow
+        # the velocity, not a depth net a few per cent short. Used only while scale_depth is on.
+        self.depth_log_scale = nn.Parameter(torch.zeros(len(rig.names)))
+        self.scale_depth = False
         self.rig = rig
         names = rig.names
         self.ref_index = names.index(rig.reference)
@@ -121,6 +126,15 @@ class SescModel(nn.Module):
         with torch.no_grad():
             R = self.rig.rotations()  # (N, 3, 3) R_{cam <- ref}
             self.pose_bias.copy_((-scale * R[:, :, 2]).to(self.pose_bias))
+
+    def depth_scales(self) -> dict[str, float]:
+        """Camera -> the factor the polish applies to the frozen depth (1: none learned)."""
+        return {n: float(v) for n, v in zip(self.rig.names, self.depth_log_scale.detach().exp().tolist(), strict=True)}
+
+    def _scaled_depth(self, depth: list[Tensor], B: int) -> list[Tensor]:
+        """Each camera's depth rows (sample-major, B*N) times its learned scale."""
+        s = self.depth_log_scale.exp().repeat(B)[:, None, None, None]
+        return [d * s.to(d) for d in depth]
 
     def intrinsics(self, K: Tensor) -> Tensor:
         """K (B, N, 3, 3) with the learned corrections applied (unchanged without SESC(I))."""
@@ -262,6 +276,8 @@ class SescModel(nn.Module):
             result.update({k: v.float() for k, v in parts.items()})
         if out.depth is None:
             return result
+        if self.scale_depth:
+            out = Forward(self._scaled_depth(out.depth, B), out.poses)
         imgs = batch.images  # (B, N, 3, 3, H, W)
         H, W = imgs.shape[-2:]
         K = self.intrinsics(batch.K)

@@ -25,6 +25,7 @@ from .convergence import ConvergenceMonitor, convergence_verdict
 from .curriculum import FINETUNE_STEPS, Stage, build_curriculum
 from .depth_cache import FrozenDepthCache
 from .distributed import DistContext
+from .geometry import euler_to_matrix
 from .model import SescModel
 from .networks import select_device
 from .rig import LearnableRig
@@ -125,6 +126,8 @@ class Trainer:
             for p in module.parameters():
                 p.requires_grad_(train)
         m.pose_bias.requires_grad_(stage.train_pose)
+        m.scale_depth = stage.learn_depth_scale
+        m.depth_log_scale.requires_grad_(stage.learn_depth_scale)
         learn_K = self.cfg.train.learn_intrinsics and not stage.full_batch_motion  # SESC(I): every stage but 2
         m.intrinsics_delta.requires_grad_(learn_K)
         rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
@@ -146,6 +149,8 @@ class Trainer:
                 rig_params = [p for p in rig_params if p is not m.rig.translation]
                 groups.append({'params': [m.rig.translation], 'lr': s.lr_extrinsics * self.cfg.train.travel_lr_factor})
             groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
+        if stage.learn_depth_scale:
+            groups.append({'params': [m.depth_log_scale], 'lr': s.lr_extrinsics})
         if learn_K:
             groups.append({'params': [m.intrinsics_delta], 'lr': self.cfg.train.lr_intrinsics})
         self.optimizer = (torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups))
@@ -203,8 +208,11 @@ class Trainer:
             reason += (f'; the pose net followed {g} of the odometry\'s turning after each block of '
                        f'{FINETUNE_STEPS} (goes on below {self.cfg.train.finetune_min_yaw_gain:g}, '
                        f'up to {stage.extend_to} steps, while it gains)')
-        return {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
-                'end_step': self.global_step, 'reason': reason}
+        end = {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
+               'end_step': self.global_step, 'reason': reason}
+        if stage.learn_depth_scale:
+            end['depth_scale'] = {n: round(v, 5) for n, v in self.model.depth_scales().items()}
+        return end
 
     def translation_starts(self) -> dict:
         """Per non-reference camera where its translation started (for report.json), and the
@@ -235,6 +243,22 @@ class Trainer:
             for n in self.from_positions:
                 rig.translation[rig.others.index(n)] = t[rig.names.index(n)].to(rig.translation)
 
+    def _keep_centres(self, names: list[str]) -> None:
+        """After stage 2: each camera's centre in the reference frame where it was when stage 2
+        began (``t = -R c`` at the new rotation). Stage 2 trains the rotations alone, so keeping
+        ``t`` swung every centre about the reference by the rotation's change: 0.1-0.26 m on the
+        sample bag's cameras 1-2.8 m away, for 2-5 deg."""
+        st2, rig = self.stage2, self.rig
+        if st2.fit_start is None:
+            return
+        with torch.no_grad():
+            R_start = euler_to_matrix(st2.fit_start.to(rig.euler))
+            centre = -(R_start.transpose(-1, -2) @ rig.translation[..., None])  # t is stage 2's start
+            moved = -(euler_to_matrix(rig.euler) @ centre)[..., 0]
+            for n in names:
+                i = rig.others.index(n)
+                rig.translation[i] = moved[i]
+
     def _advance(self) -> None:
         if self.stage.full_batch_motion:
             self.stage2.guard(self.model, self.cfg.train.stage2_guard)
@@ -244,7 +268,9 @@ class Trainer:
                                                                self.model.ref_index)
                 measured = self.reference_in_base
                 self._place_from_positions(OPTICAL_IN_BASE if measured is None else measured)
-            # Otherwise stage 2 keeps the rig's translations: the least-squares translations it optimises
+            if self.cfg.train.stage2_keep == 'position':
+                self._keep_centres([n for n in self.rig.others if n not in self.from_positions])
+            # Stage 2 never keeps its own translations: the least-squares translations it optimises
             # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the
             # rotations. (A stage-1 fine-tune's last check leaves its ego-motion to stage 2.)
             self.stage2.motion = None
