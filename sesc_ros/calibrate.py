@@ -140,6 +140,13 @@ def describe_rotation_fit(fit: dict[str, dict]) -> str:
             lines.append(f'  {"":<14} the data limit (1 sigma) pitch {std["pitch"]:.3f} / yaw {std["yaw"]:.3f} / roll '
                          f'{std["roll"]:.3f} deg' + (f'; UNDETERMINED: {", ".join(v["undetermined"])}'
                                                      if v['undetermined'] else ''))
+        if 'position_std_motion_m' in v:  # what the motion alone says of the camera's position
+            std = v['position_std_motion_m']
+            lines.append(f'  {"":<14} its position from the motion alone (1 sigma) '
+                         + ' / '.join(f'{a} ' + ('-' if a in v['position_undetermined'] else f'{m:.3f}')
+                                      for a, m in std.items()) + ' m'
+                         + (f'; open along {", ".join(v["position_undetermined"])} (an overlap with another '
+                            'camera determines it)' if v['position_undetermined'] else ''))
         if v.get('change_fit_kept_deg'):  # the MAP update: of the fit's change, what was kept
             change = v['change_fit_kept_deg']
             lines.append(f'  {"":<14} change fitted -> kept (deg): '

@@ -94,6 +94,28 @@ def test_verdict_names_an_undetermined_camera_that_nothing_else_constrains():
     assert not ok and 'side roll' in reason and 'turns' in reason, reason
     ok, reason = convergence_verdict(q, 1000, True, 'end_to_end', 1.0, overlapping={'front', 'side'})
     assert ok, reason  # the spatial term pins a camera that overlaps another
+    # a camera without overlap whose position the motion left open along the turning axis (height)
+    q.rotation_fit = {'side': {'undetermined': [], 'position_undetermined': ['y']}}
+    ok, reason = convergence_verdict(q, 1000, True, 'end_to_end', 1.0, overlapping=set())
+    assert not ok and 'side position y' in reason and 'height' in reason, reason
+    ok, reason = convergence_verdict(q, 1000, True, 'end_to_end', 1.0, overlapping={'front', 'side'})
+    assert ok, reason
+    q.rotation_fit = {'side': {'undetermined': ['roll']}}
     q.turning_fraction = 0.0
     ok, reason = convergence_verdict(q, 1000, True, 'end_to_end', 1.0, overlapping={'front', 'side'})
     assert not ok and 'straight' in reason and 'side roll' in reason, reason
+
+
+def test_the_motion_places_a_lever_arm_only_through_turning_and_never_along_the_turning_axis(tiny_config):
+    """position_std_motion_m: on straight driving no axis of a camera's position is determined by
+    the ego-motion; with yaw turns the horizontal ones are (x, z of the level front camera's
+    frame) and the height (y, along the turning axis) is not."""
+    rig = ddad6()
+    straight = _stage2(tiny_config, rig, _noisy_motion(rig, _straight(12.0), 96))
+    for name, v in straight.rotation_fit.items():
+        assert v['position_undetermined'] == ['x', 'y', 'z'], (name, v['position_std_motion_m'])
+    turning = _stage2(tiny_config, rig, _noisy_motion(rig, make_trajectory('urban', 13.0, seed=2), 96))
+    for name, v in turning.rotation_fit.items():
+        std = v['position_std_motion_m']
+        assert v['position_undetermined'] == ['y'], (name, std)
+        assert max(std['x'], std['z']) < 0.1 < std['y'], (name, std)

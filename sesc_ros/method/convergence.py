@@ -120,10 +120,18 @@ def _mean_pose(poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return R, stack[:, :3, 3].mean(0)
 
 
-def _undetermined(q: Quality, names: set[str] | None = None) -> list[str]:
-    """'camera axis, axis' for each camera (of ``names``) whose rotation stage 2 found undetermined."""
-    return [f'{n} {"/".join(v["undetermined"])}' for n, v in q.rotation_fit.items()
-            if v.get('undetermined') and (names is None or n in names)]
+def _undetermined(q: Quality, names: set[str] | None = None, position: bool = False) -> list[str]:
+    """'camera axis/axis' for each camera (of ``names``) whose rotation stage 2 found undetermined;
+    with ``position``, also 'camera position axis/axis' where its ego-motion left the position open."""
+    out = []
+    for n, v in q.rotation_fit.items():
+        if names is not None and n not in names:
+            continue
+        if v.get('undetermined'):
+            out.append(f'{n} {"/".join(v["undetermined"])}')
+        if position and v.get('position_undetermined'):
+            out.append(f'{n} position {"/".join(v["position_undetermined"])}')
+    return out
 
 
 def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name: str,
@@ -131,8 +139,8 @@ def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name
     """Converged only when the curriculum is done, the estimate is still and the drive excited it.
 
     ``overlapping``: cameras that share a view with another (the spatial term constrains their
-    rotation fully); a camera outside it whose rotation the ego-motion left undetermined in stage
-    2 is never "converged": nothing else determines that axis."""
+    rotation and position); a camera outside it whose rotation or position the ego-motion left
+    undetermined in stage 2 is never "converged": nothing else determines that axis."""
     if global_step == 0:
         return False, 'not started'
     if q.mean_speed < min_speed:
@@ -148,8 +156,9 @@ def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name
     trans = max(q.trans_change_m.values(), default=math.inf)
     if rot > 0.05 or trans > 0.01:
         return False, f'still moving: {rot:.3f} deg / {trans:.4f} m over the last window'
-    free = _undetermined(q, set(q.rotation_fit) - (overlapping or set()))
+    free = _undetermined(q, set(q.rotation_fit) - (overlapping or set()), position=True)
     if free:
         return False, (f'undetermined: {", ".join(free)} (no overlap with another camera, and too little '
-                       'turning for the ego-motion); drive turns in both directions')
+                       'turning for the ego-motion: they stay near the start); drive turns in both directions '
+                       '(a position along the turning axis, the height, needs pitching or rolling motion)')
     return True, 'curriculum complete, parameters stable, motion sufficiently exciting'

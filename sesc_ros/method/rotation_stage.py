@@ -14,6 +14,7 @@ from ..sample import Sample, collate
 from .geometry import euler_to_matrix, make_transform, matrix_to_axis_angle, matrix_to_euler
 from .losses.pose_consistency import eliminate_translation, pose_consistency_loss, rotation_fit, yaw_gain
 from .model import SescModel
+from .position_uncertainty import position_information, position_std_m, undetermined_position
 from .rotation_uncertainty import (
     AXES,
     map_rotation,
@@ -135,6 +136,7 @@ class RotationStage:
             R_fit = rig.rotations()
             t_fit = eliminate_translation(R_fit, P, ref, rig.translations().detach())
             info = rotation_information(R_fit, t_fit, P, ref)
+            lever = position_information(R_fit, t_fit, P, ref)
             R_start = euler_to_matrix(self.fit_start) if self.fit_start is not None else None
         for i, name in enumerate(rig.others):
             k = rig.names.index(name)
@@ -175,4 +177,9 @@ class RotationStage:
                                   'prior_sigma_deg': sigma,
                                   # per axis [deg]: the fit's change from the start, and the change kept
                                   'change_fit_kept_deg': change,
-                                  'undetermined': free}
+                                  'undetermined': free,
+                                  # what the motion alone says of the camera's centre in the reference
+                                  # frame (the spatial term does better for a camera that overlaps another)
+                                  'position_std_motion_m': {a: round(v, 4) for a, v in
+                                                            position_std_m(lever[k]).items()},
+                                  'position_undetermined': undetermined_position(lever[k])}

@@ -92,6 +92,10 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
                 cam_values['rotation_std_deg'] = ' '.join(f'{a}={v:.3f}' for a, v in fit['rotation_std_deg'].items())
             if fit['undetermined']:
                 cam_values['undetermined'] = ' '.join(fit['undetermined'])
+        if 'position_std_motion_m' in fit:  # what the ego-motion alone says of the position, 1 sigma
+            cam_values['position_std_motion_m'] = ' '.join(
+                f'{a}=' + ('open' if a in fit['position_undetermined'] else f'{v:.3f}')
+                for a, v in fit['position_std_motion_m'].items())
         if age > stale_s:
             statuses.append(_status(node, DiagnosticStatus.STALE, f'camera {name}',
                                          f'no image for {age:.1f} s', cam_values))
