@@ -139,10 +139,11 @@ class TrainConfig:
     finetune_max_steps: int = 900          # ... up to this many stage-1 steps in all
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see method/rotation_stage.py)
-    stage2_keep: str = 'position'          # what of a prior's translation stage 2's new rotations keep: position
-                                           # (each camera's centre in the reference frame, where a URDF puts
-                                           # it) | translation (t of T_cam<-ref: the centre swings about the
-                                           # reference by the rotation's change, 5 cm per degree at 2.8 m)
+    stage2_keep: str = 'position'          # where stage 2's new rotations leave a prior's camera centres (it
+                                           # trains rotations alone): position (where the start put them) |
+                                           # common (turned together by the cameras' mean correction, the
+                                           # reference's own error) | translation (t of T_cam<-ref kept: each
+                                           # centre swings by its correction, 5 cm per degree at 2.8 m)
 
 
 @dataclass
@@ -207,8 +208,8 @@ class Config:
             raise ConfigError(f'node.input_qos: sensor_data or reliable, got {self.node.input_qos!r}')
         if self.node.after_convergence not in ('refine', 'idle'):
             raise ConfigError(f'node.after_convergence: refine or idle, got {self.node.after_convergence!r}')
-        if self.train.stage2_keep not in ('position', 'translation'):
-            raise ConfigError(f'train.stage2_keep: position or translation, got {self.train.stage2_keep!r}')
+        if self.train.stage2_keep not in ('position', 'common', 'translation'):
+            raise ConfigError(f'train.stage2_keep: position, common or translation, got {self.train.stage2_keep!r}')
         if self.ingest.buffer_policy not in ('informative', 'fifo'):
             raise ConfigError(f'ingest.buffer_policy: informative or fifo, got {self.ingest.buffer_policy!r}')
         if self.node.publish_rate_hz <= 0:

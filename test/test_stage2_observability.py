@@ -119,3 +119,41 @@ def test_the_motion_places_a_lever_arm_only_through_turning_and_never_along_the_
         std = v['position_std_motion_m']
         assert v['position_undetermined'] == ['y'], (name, std)
         assert max(std['x'], std['z']) < 0.1 < std['y'], (name, std)
+
+
+def test_the_start_centres_follow_the_share_of_stage_2s_correction_that_is_the_references(tiny_config):
+    """Stage 2 corrects relative rotations; where the start's camera centres go depends on whose
+    mounting was off (train.stage2_keep). A reference turned 3 deg swings every centre in its frame
+    (t kept is right, but for the part of the correction that the MAP update leaves out); cameras
+    turned 3 deg each leave the centres right (position kept is exact).
+    common, the posterior mean with every mounting known equally well, lies between the two in
+    both cases."""
+    rig = ddad6()
+    names = [c.name for c in rig.cameras]
+    motion = _noisy_motion(rig, make_trajectory('urban', 13.0, seed=2), 96)
+    rng = np.random.default_rng(5)
+
+    def turned(T, deg):
+        out = T.copy()
+        out[:3, :3] = T[:3, :3] @ axis_angle_to_matrix(torch.from_numpy(rng.normal(size=3) * math.radians(deg))).numpy()
+        return out
+
+    def centre_error(prior, keep):
+        cfg = tiny_config([{'name': c.name, 'backward': c.facing_backward} for c in rig.cameras],
+                          {'skip_stages': ['monodepth', 'extrinsics', 'end_to_end', 'polish'], 'stage2_keep': keep,
+                           'stages': {'rotation': {'steps': 150}}})
+        trainer = Trainer(cfg, names, [dummy_sample(len(names))], prior=prior)
+        trainer.stage2.motion = motion
+        trainer.run()
+        est, gt = trainer.rig.as_numpy(), rig.extrinsics()
+        return np.mean([np.linalg.norm(est[n][:3, :3].T @ est[n][:3, 3] - gt[n][:3, :3].T @ gt[n][:3, 3])
+                        for n in trainer.rig.others])
+
+    mounts = {c.name: c.T_base_cam for c in rig.cameras}
+    ref = rig.ref_camera.name
+    for whose in ('reference', 'cameras'):
+        m = {n: turned(T, 3.0) if (n == ref) == (whose == 'reference') else T for n, T in mounts.items()}
+        prior = {n: np.linalg.inv(m[n]) @ m[ref] for n in names}
+        err = {keep: centre_error(prior, keep) for keep in ('translation', 'common', 'position')}
+        exact, wrong = ('translation', 'position') if whose == 'reference' else ('position', 'translation')
+        assert err[exact] < err['common'] < err[wrong], (whose, err)

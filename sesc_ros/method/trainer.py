@@ -32,6 +32,7 @@ from .rig import LearnableRig
 from .rig_layout import OPTICAL_IN_BASE, configured_positions, reference_orientation, translations_from_positions
 from .rotation_stage import MIN_ODOMETRY_TURN_DEG, RotationStage
 from .snapshot import Quality, Snapshot
+from .stage2_centres import translations_after_rotation
 from .step_guard import StepGuard
 
 MAX_LOG_ROWS = 20_000
@@ -243,21 +244,19 @@ class Trainer:
             for n in self.from_positions:
                 rig.translation[rig.others.index(n)] = t[rig.names.index(n)].to(rig.translation)
 
-    def _keep_centres(self, names: list[str]) -> None:
-        """After stage 2: each camera's centre in the reference frame where it was when stage 2
-        began (``t = -R c`` at the new rotation). Stage 2 trains the rotations alone, so keeping
-        ``t`` swung every centre about the reference by the rotation's change: 0.1-0.26 m on the
-        sample bag's cameras 1-2.8 m away, for 2-5 deg."""
+    def _centres_after_stage_2(self, names: list[str], rule: str) -> None:
+        """After stage 2, which trains the rotations alone: the start's camera centres of ``names``
+        placed at the new rotations by train.stage2_keep (stage2_centres.py)."""
         st2, rig = self.stage2, self.rig
-        if st2.fit_start is None:
+        if st2.fit_start is None or not names:
             return
+        rows = [rig.others.index(n) for n in names]
+        fitted = [k for k, n in enumerate(names) if not st2.verdict.get(n, {}).get('kept_start')]
         with torch.no_grad():
-            R_start = euler_to_matrix(st2.fit_start.to(rig.euler))
-            centre = -(R_start.transpose(-1, -2) @ rig.translation[..., None])  # t is stage 2's start
-            moved = -(euler_to_matrix(rig.euler) @ centre)[..., 0]
-            for n in names:
-                i = rig.others.index(n)
-                rig.translation[i] = moved[i]
+            R_start = euler_to_matrix(st2.fit_start.to(rig.euler))[rows]
+            t = translations_after_rotation(R_start, euler_to_matrix(rig.euler)[rows], rig.translation[rows],
+                                            rule, fitted)
+            rig.translation[rows] = t
 
     def _advance(self) -> None:
         if self.stage.full_batch_motion:
@@ -268,8 +267,8 @@ class Trainer:
                                                                self.model.ref_index)
                 measured = self.reference_in_base
                 self._place_from_positions(OPTICAL_IN_BASE if measured is None else measured)
-            if self.cfg.train.stage2_keep == 'position':
-                self._keep_centres([n for n in self.rig.others if n not in self.from_positions])
+            placed = [n for n in self.rig.others if n not in self.from_positions and n not in self.unplaced]
+            self._centres_after_stage_2(placed, self.cfg.train.stage2_keep)
             # Stage 2 never keeps its own translations: the least-squares translations it optimises
             # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the
             # rotations. (A stage-1 fine-tune's last check leaves its ego-motion to stage 2.)
