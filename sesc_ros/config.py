@@ -139,7 +139,7 @@ class TrainConfig:
     finetune_max_steps: int = 900          # ... up to this many stage-1 steps in all
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see method/rotation_stage.py)
-    stage2_keep: str = 'position'          # where stage 2's new rotations leave a prior's camera centres (it
+    stage2_keep: str = 'common'            # where stage 2's new rotations leave a prior's camera centres (it
                                            # trains rotations alone): position (where the start put them) |
                                            # common (turned together by the cameras' mean correction, the
                                            # reference's own error) | translation (t of T_cam<-ref kept: each

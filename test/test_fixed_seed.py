@@ -12,9 +12,10 @@ translations at the travel rate and stages 3-4 leave the pose-consistency transl
 its stages 1-2 and the whole sample-bag run (a /tf_static prior) matched the old reference exactly.
 Extended in session 11, when the polish became a default stage: the four stages' steps matched the
 old reference exactly and the polish's steps were appended.
-Re-recorded in session 12, when stage 2 began to keep each camera's centre (train.stage2_keep
-position): stages 1-2 matched exactly; from stage 3 on the sample bag's rig is a deliberately
-different one (the tiny rig has no prior, zero translations, and matched exactly throughout).
+Re-recorded in session 12, when stage 2 began to place the start's camera centres by a rule
+(train.stage2_keep common) instead of keeping t: stages 1-2 matched exactly; from stage 3 on the
+sample bag's rig is a deliberately different one (the tiny rig has no prior, zero translations,
+and matched exactly throughout).
 """
 
 import json

@@ -10,8 +10,13 @@ less the reference's, so:
 - ``position``: each centre stays where the start put it (right when the reference's mounting is);
 - ``translation``: t of T_cam<-ref stays, each centre turning by its whole correction (right when
   only the reference's mounting is off);
-- ``common``: every centre turns by the cameras' mean correction times (N - 1) / N, the posterior
-  mean of the reference's error when every mounting is known equally well.
+- ``common`` (default): every centre turns by the cameras' mean correction times (N - 1) / N, the
+  posterior mean of the reference's error when every mounting is known equally well.
+
+Measured after stage 2 on three 6-camera drives (scripts/stage2_centre_policy.py, mean centre
+error): position 0.148 / 0.166 / 0.121 m, common 0.128 / 0.132 / 0.150 m, translation 0.146 /
+0.127 / 0.206 m (ddad6 bench drives seeds 7 and 13, the sample bag): common is best on average
+and never worst, as a rule that does not know whose mounting was off should be.
 """
 
 from __future__ import annotations
