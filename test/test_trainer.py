@@ -23,6 +23,14 @@ def _trainer(tiny_config, tmp_path=None, **train):
     return Trainer(cfg, ['front', 'left', 'back'], source, checkpoint_dir=tmp_path)
 
 
+def _spread_prior():
+    """A start with the cameras half a metre and two metres from the reference."""
+    prior = {n: np.eye(4) for n in ('front', 'left', 'back')}
+    prior['left'][:3, 3] = [0.5, 0.0, 0.1]
+    prior['back'][:3, 3] = [0.0, 0.1, 2.0]
+    return prior
+
+
 def _state(trainer):
     return {k: v.detach().clone() for k, v in trainer.model.state_dict().items()}
 
@@ -222,9 +230,7 @@ def test_a_polish_with_the_scale_kept_holds_the_rigs_size_and_the_default_does_n
     def polished(scale):
         polish = {'steps': 6, 'lr_extrinsics': 2e-2, 'spatial_frames': 1, **({'scale': scale} if scale else {})}
         cfg = tiny_config(CAMS, {'stages': {**SHORT, 'polish': polish}, 'checkpoint_every': 0, 'stage2_guard': False})
-        prior = {n: np.eye(4) for n in ('front', 'left', 'back')}
-        prior['left'][:3, 3] = [0.5, 0.0, 0.1]
-        prior['back'][:3, 3] = [0.0, 0.1, 2.0]
+        prior = _spread_prior()
         tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=prior)
         while tr.stage.name != 'polish':
             tr.step()
@@ -408,9 +414,7 @@ def test_stage_2_turns_the_cameras_about_their_own_centres_unless_told_to_keep_t
         stages = {**SHORT, 'rotation': {'steps': 3, 'lr_extrinsics': 0.5}}
         cfg = tiny_config(CAMS, {'stages': stages, 'checkpoint_every': 0, 'stage2_guard': False,
                                  'stage2_keep': keep})
-        prior = {n: np.eye(4) for n in ('front', 'left', 'back')}
-        prior['left'][:3, 3] = [0.5, 0.0, 0.1]
-        prior['back'][:3, 3] = [0.0, 0.1, 2.0]
+        prior = _spread_prior()
         tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=prior)
         while tr.stage.name != 'extrinsics':
             tr.step()
