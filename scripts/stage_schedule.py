@@ -2,6 +2,7 @@
 
     .venv/bin/python scripts/stage_schedule.py BAG CONFIG [--variant NAME:KEY=VALUE,KEY=VALUE ...]
                                               [--json OUT.json] [--cache START.pt] [--after-stage3]
+                                              [--shared KEY=VALUE ...]
 
 Stages 1 and 2 run once with the config (their state is kept in ``--cache``, default
 ``<BAG>/after_stage2.pt``, and reused on the next call; the stage-3 state is named after it);
@@ -10,7 +11,8 @@ each variant then continues from that state with its ``--set``-style overrides (
 recording the mean errors against the bag's ground_truth.yaml every 25 steps. With
 ``--after-stage3`` stage 3 too runs once with the config (``<BAG>/after_stage3.pt``) and the
 variants differ from stage 4 on: for schedules of stage 4 and the polish, without paying stage 3
-per variant. The figures behind docs/benchmarks.md's schedule sections.
+per variant; ``--shared`` overrides apply to the shared stages (e.g. a shorter stage 3: name the
+cache after it). The figures behind docs/benchmarks.md's schedule sections.
 """
 
 from __future__ import annotations
@@ -47,9 +49,11 @@ def main() -> None:
     ap.add_argument('--json', default='')
     ap.add_argument('--after-stage3', action='store_true',
                     help='share stage 3 too (variants that differ in stage 4 and the polish only)')
+    ap.add_argument('--shared', action='append', default=[], metavar='KEY=VALUE',
+                    help='config override for the shared stages 1-3 (the variants start from the config)')
     args = ap.parse_args()
     bag = Path(args.bag)
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, args.shared)
     specs = [(name, [s for s in sets.split(',') if s])
              for name, _, sets in (spec.partition(':') for spec in args.variant or ['base:'])]
     # ingest keeps the highest second resolution any variant's polish asks for (samples are shared)

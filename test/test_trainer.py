@@ -259,34 +259,47 @@ def test_a_stage_whose_extrinsics_stop_moving_ends_early_and_says_why(tiny_confi
     assert ends['polish']['steps'] == 2 and tr.global_step == 12 + 3 + 10 + 2 + 2
 
 
-def test_frozen_depth_is_cached_per_sample_equal_to_the_net_and_bounded(tiny_config):
-    from sesc_ros.method.depth_cache import FrozenDepthCache
+def test_frozen_nets_outputs_are_cached_per_sample_equal_to_the_nets_and_bounded(tiny_config):
+    from sesc_ros.method.frozen_cache import FrozenNetCache
     from sesc_ros.sample import collate
 
     tr = _trainer(tiny_config, skip_stages=['monodepth', 'rotation'])
     model = tr.model
     model.depth_net.eval()
-    cache = FrozenDepthCache()
-    s0, s1 = tr.source[0], tr.source[1]
+    model.pose_net.eval()
+    cache = FrozenNetCache()
+    s0, s1, s2 = tr.source[0], tr.source[1], tr.source[2]
     batch = collate([s0, s1], tr.device)
     with torch.no_grad():
         direct = model.depth_net(batch.images.flatten(0, 1)[:, 1], batch.K.flatten(0, 1)[:, 0, 0])
+        poses = model.predict_poses(collate([s2, s0, s1], tr.device))
     got = cache.depth(model, [s0, s1], batch)
     assert all(torch.allclose(a, b, rtol=1e-6, atol=1e-6) for a, b in zip(got, direct, strict=True))
     again = cache.depth(model, [s1, s0], collate([s1, s0], tr.device))  # revisits: no net run
     assert cache.hits == 2 and cache.misses == 2
     assert torch.equal(again[0][:3], got[0][3:]) and torch.equal(again[0][3:], got[0][:3])
+    # the ego-motion: a batch of hits and misses runs the pose net on the misses alone
+    assert torch.allclose(cache.poses(model, [s0], collate([s0], tr.device)), poses[1:2], atol=1e-5)
+    mixed = cache.poses(model, [s2, s0, s1], collate([s2, s0, s1], tr.device))
+    assert cache.hits == 3 and cache.misses == 5
+    assert torch.allclose(mixed, poses, atol=1e-5) and mixed.shape == poses.shape
     one = sum(t.numel() * t.element_size() for t in got) / 2
-    small = FrozenDepthCache(max_mb=1.5 * one / 1e6)  # room for one sample
+    small = FrozenNetCache(max_mb=1.5 * one / 1e6)  # room for one sample
     small.depth(model, [s0], collate([s0], tr.device))
     small.depth(model, [s1], collate([s1], tr.device))
     assert len(small) == 1
-    # the trainer uses it in stage 3 only (depth frozen) and empties it when the stage ends
-    while tr.stage.name == 'extrinsics':
+    # the trainer caches depth in stage 3 (depth frozen), depth and ego-motion in the polish (both
+    # frozen), and empties the cache whenever a stage ends
+    kinds = {}
+    while not tr.finished:
+        name = tr.stage.name
         tr.step()
-        if tr.stage.name == 'extrinsics':
-            assert len(tr.depth_cache) >= 1
-    assert len(tr.depth_cache) == 0
+        if tr.stage.name == name and not tr.finished:
+            kinds.setdefault(name, set()).update(k for k, _ in tr.frozen._entries)
+        elif not tr.finished:
+            assert len(tr.frozen) == 0
+    assert kinds['extrinsics'] == {'depth'} and kinds['polish'] == {'depth', 'poses'}
+    assert not kinds.get('end_to_end')
 
 
 def test_early_stop_averages_out_the_optimisers_noise_but_not_a_drift():

@@ -23,8 +23,8 @@ from ..sample import Sample, collate
 from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
 from .curriculum import FINETUNE_STEPS, Stage, build_curriculum
-from .depth_cache import FrozenDepthCache
 from .distributed import DistContext
+from .frozen_cache import FrozenNetCache
 from .geometry import euler_to_matrix
 from .model import SescModel
 from .networks import select_device
@@ -88,7 +88,7 @@ class Trainer:
         if self.unplaced:
             self.model.pose_trans_weight = 0.0
         self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in self.rig.others if n not in no_prior})
-        self.depth_cache = FrozenDepthCache()
+        self.frozen = FrozenNetCache()  # what the frozen nets give each sample
         self.rig_size = 0.0  # a stage that keeps the rig's scale holds it at this size (m); 0: free
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
@@ -273,7 +273,7 @@ class Trainer:
             # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the
             # rotations. (A stage-1 fine-tune's last check leaves its ego-motion to stage 2.)
             self.stage2.motion = None
-        self.depth_cache.clear()
+        self.frozen.clear()
         self.stage_index += 1
         self.stage_step = 0
         self.optimizer = None
@@ -300,12 +300,16 @@ class Trainer:
         with record_function('collate'):
             batch = collate(samples, self.device, with_hires=stage.settings.resolution > 1)
         cached = stage.needs_depth and not stage.train_depth and not tc.learn_intrinsics  # depth net frozen
+        cached_poses = stage.needs_poses and not stage.train_pose  # pose net frozen (the polish)
         forward = self.ddp if self.ddp is not None else self.model
         out = forward(batch, with_depth=stage.needs_depth and not cached, grad_pose=stage.train_pose,
-                      grad_depth=stage.train_depth, with_poses=stage.needs_poses)
+                      grad_depth=stage.train_depth, with_poses=stage.needs_poses and not cached_poses)
         if cached:
             with record_function('forward.depth_net'):
-                out.depth = self.depth_cache.depth(self.model, samples, batch)
+                out.depth = self.frozen.depth(self.model, samples, batch)
+        if cached_poses:
+            with record_function('forward.pose_net'):
+                out.poses = self.frozen.poses(self.model, samples, batch)
         return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales,
                                  stage.settings.spatial_frames, max(stage.settings.resolution, 1)), samples
 
@@ -450,7 +454,7 @@ class Trainer:
 
     def load_checkpoint(self, path: str | Path) -> None:
         checkpoints.restore_trainer_state(self, path)
-        self.depth_cache.clear()
+        self.frozen.clear()
         with self._lock:
             self._snapshot = self._make_snapshot({}, 0.0)
 
@@ -459,4 +463,4 @@ class Trainer:
 
     def load_networks(self, path: str | Path) -> None:
         checkpoints.load_networks(self.model, self.rig.names, path, self.device)
-        self.depth_cache.clear()
+        self.frozen.clear()
