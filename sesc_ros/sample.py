@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -44,6 +44,10 @@ class Batch:
     @property
     def size(self) -> tuple[int, int]:
         return self.images.shape[0], self.images.shape[1]
+
+    def select(self, idx: list[int]) -> Batch:
+        """The samples ``idx`` of the batch as a batch of their own."""
+        return Batch(*(None if (v := getattr(self, f.name)) is None else v[idx] for f in fields(self)))
 
 
 def _frames(arrays: list[np.ndarray], device: torch.device) -> Tensor:

@@ -2,8 +2,8 @@
 
 A frozen net (eval-mode BatchNorm, no optimiser) gives a sample the same depth and the same
 ego-motion every time. Stage 3 freezes the depth net, whose forward was about a sixth of a stage-3
-step; the polish freezes both, and its pose net forward was most of a polish step
-(`sesc bench step --profile`). Keyed by the sample object (held by the cache, so its id is never
+step (`sesc bench step --profile`); the polish freezes both (its pose net forward was about a tenth
+of an early polish step under py-spy). Keyed by the sample object (held by the cache, so its id is never
 reused), bounded in bytes, least recently used first out; cleared whenever a net may change (any
 other stage).
 """
@@ -11,7 +11,6 @@ other stage).
 from __future__ import annotations
 
 import collections
-from dataclasses import fields
 
 import torch
 from torch import Tensor
@@ -24,11 +23,6 @@ MAX_CACHE_MB = 256.0
 
 def _nbytes(tensors: list[Tensor]) -> int:
     return sum(t.numel() * t.element_size() for t in tensors)
-
-
-def _rows(batch: Batch, idx: list[int]) -> Batch:
-    """The batch's samples ``idx`` as a batch of their own."""
-    return Batch(*(None if (v := getattr(batch, f.name)) is None else v[idx] for f in fields(batch)))
 
 
 class FrozenNetCache:
@@ -81,7 +75,7 @@ class FrozenNetCache:
         missed = [b for b, p in enumerate(per_sample) if p is None]
         if missed:
             with torch.no_grad():
-                new = model.predict_poses(_rows(batch, missed))
+                new = model.predict_poses(batch.select(missed))
             for j, b in enumerate(missed):
                 self._store('poses', samples[b], [new[j]])
                 per_sample[b] = [new[j]]
