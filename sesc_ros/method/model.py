@@ -255,16 +255,19 @@ class SescModel(nn.Module):
         return self._spatial(batch.hires, Forward([depth], out.poses), _scale_K(K, 1.0 / f), masks_h, E, frames)
 
     def losses(self, batch: Batch, out: Forward, terms: frozenset[str], temporal_scales: int = 0,
-               spatial_frames: int = 0, resolution: int = 1) -> dict[str, Tensor]:
+               spatial_frames: int = 0, resolution: int = 1, extrinsics: Tensor | None = None) -> dict[str, Tensor]:
         """The loss ``terms`` of one batch; ``temporal_scales`` > 0 keeps the temporal term to that
         many of the finest decoder scales (the coarse ones shape the depth decoder, not the poses);
         ``spatial_frames`` 1 keeps the spatial term to same-time pairs (no ego-motion needed);
-        ``resolution`` > 1 computes the spatial term on ``batch.hires`` with the depth resized to it."""
+        ``resolution`` > 1 computes the spatial term on ``batch.hires`` with the depth resized to it;
+        ``extrinsics`` (N | B N, 4, 4) replaces the rig's (photometric_uncertainty's changed rigs)."""
         tc = self.cfg.train
         B, N = batch.size
         result: dict[str, Tensor] = {}
         # (N, 4, 4) float64, or (B, N, 4, 4) with per-sequence residuals
-        E = self.rig.stacked(batch.sequence if self.rig.sequences > 1 else None)
+        if extrinsics is None:
+            extrinsics = self.rig.stacked(batch.sequence if self.rig.sequences > 1 else None)
+        E = extrinsics
         if self.rig.sequences > 1 and terms & {'spatial', 'pose_consistency'}:
             result['sequence_residual'] = (tc.sequence_residual_weight * self.rig.residual_penalty()).float()
         if 'pose_consistency' in terms:
