@@ -30,10 +30,10 @@ from sesc_ros.outputs.groundtruth import read_ground_truth
 ROT, POS = ('pitch', 'yaw', 'roll'), ('x', 'y', 'z')
 
 
-def measure(results: Path, config: str, **options) -> dict:
+def measure(results: Path, config: str, threads: int = 0, **options) -> dict:
     report = json.loads((results / 'report.json').read_text())
     bag = report['data_used']['bag']
-    cfg = load_config(config)
+    cfg = load_config(config, [f'train.threads={threads}'])
     ing = ingest_bag(bag, cfg, progress=False)
     names = [c.name for c in ing.cfg.cameras]
     trainer = Trainer(ing.cfg, names, ing.samples)
@@ -62,7 +62,8 @@ def measure(results: Path, config: str, **options) -> dict:
         for j, a in enumerate(POS):
             rows.append({'camera': n, 'axis': a, 'kind': 'position_m', 'error': float(err[i, 3 + j]),
                          'std': u.position_std_m[n][a], 'offset': u.position_offset_m[n][a]})
-    return {'results': str(results), 'bag': bag, 'seconds': round(seconds, 1), 'rows': rows}
+    return {'results': str(results), 'bag': bag, 'seconds': round(seconds, 1), 'rows': rows,
+            'depth_scale_std': u.depth_scale_std, 'depth_scale_offset': u.depth_scale_offset}
 
 
 def summary(runs: list[dict]) -> None:
@@ -112,14 +113,18 @@ def main() -> None:
     ap.add_argument('--curvature-count', type=int, default=8, help='samples behind the curvature')
     ap.add_argument('--rot-step-deg', type=float, default=0.1)
     ap.add_argument('--pos-step-m', type=float, default=0.01)
+    ap.add_argument('--threads', type=int, default=0, help='torch threads (0: every core)')
+    ap.add_argument('--no-depth-scale', action='store_true', help='leave the depth scale out of the problem')
     args = ap.parse_args()
     runs = []
     for spec in args.runs:
         results, config = spec.split(':', 1)
-        run = measure(Path(results), config, count=args.count, curvature_count=args.curvature_count,
-                      rot_step=math.radians(args.rot_step_deg), pos_step=args.pos_step_m)
+        run = measure(Path(results), config, args.threads, count=args.count, curvature_count=args.curvature_count,
+                      rot_step=math.radians(args.rot_step_deg), pos_step=args.pos_step_m,
+                      depth_scale=not args.no_depth_scale)
         runs.append(run)
-        print(f'{results} ({run["bag"]}, {run["seconds"]} s):')
+        print(f'{results} ({run["bag"]}, {run["seconds"]} s; log depth scale: offset '
+              f'{run["depth_scale_offset"]:+.4f}, sigma {run["depth_scale_std"]:.4f}):')
         for r in run['rows']:
             flag = '' if abs(r['error']) <= 2 * r['std'] else '  OUTSIDE'
             print(f'  {r["camera"]:<12} {r["kind"]:<12} {r["axis"]:<5} error {r["error"]:+.4f}  sigma {r["std"]:.4f}'

@@ -15,6 +15,7 @@ from .config import Config
 from .ingest.bag_health import BagHealth
 from .ingest.bag_source import BagCameras, open_bag, replay, resolve_cameras
 from .ingest.pipeline import DROP_REASONS, IngestStats
+from .method.convergence import WARN_REASONS
 from .method.curriculum import hires_factor
 from .method.distributed import DistContext, from_environment
 from .method.networks import select_device
@@ -25,6 +26,7 @@ from .outputs.groundtruth import GroundTruth, GroundTruthCamera, read_ground_tru
 from .outputs.overlay import write_overlays
 from .outputs.plots import plot_time_to_accuracy
 from .outputs.results import describe_prior, load_prior, write_results
+from .outputs.uncertainty_table import format_uncertainty
 from .progress import progress_bar
 from .sample import Sample
 
@@ -338,7 +340,13 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
         print(f'{name:<14} focal error {e["camera_info_focal_error_pct"]:+.2f} % (CameraInfo) -> '
               f'{e["learned_focal_error_pct"]:+.2f} % (learned), principal point '
               f'{e["learned_principal_point_error_px"]:.2f} px off')
+    table = format_uncertainty(snap.quality.final_uncertainty, 'the final estimate, 1 sigma per axis of the '
+                               'reference camera (x right, y down, z forward; docs/benchmarks.md: how often it covers)')
+    if table:
+        print(table)
     print(f'converged: {snap.quality.converged} ({snap.quality.reason})')
+    if not snap.quality.converged and snap.quality.reason.startswith(WARN_REASONS):
+        print(f'sesc calibrate: warning: the data left part of the rig open: {snap.quality.reason}', file=sys.stderr)
     print(f'results: {out_dir}/calibration.yaml, calibration.urdf.xml, static_transforms.sh, report.json, '
           'convergence.png, overlay_before.png, overlay_after.png' + (', time_to_accuracy.png' if curve else ''))
     return 0

@@ -137,6 +137,11 @@ class TrainConfig:
                                            # this share of the odometry's turning (a rig the networks never saw);
                                            # 0: never; an explicit train.stages.monodepth.steps is run as given
     finetune_max_steps: int = 900          # ... up to this many stage-1 steps in all
+    uncertainty_samples: int = 32          # at the curriculum's end: each camera's per-axis standard deviation from
+                                           # the photometric objective's gradients over this many samples (0: off)
+    uncertainty_curvature_samples: int = 8  # ... and its curvature over this many (2 x 6 (N-1) evaluations each)
+    determined_std_deg: float = 1.0        # "converged" needs every camera's final rotation std below this per axis
+    determined_std_m: float = 0.1          # ... and its position std below this per axis
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see method/rotation_stage.py)
     stage2_keep: str = 'common'            # where stage 2's new rotations leave a prior's camera centres (it

@@ -77,6 +77,7 @@ def trainer_state(tr: Trainer) -> dict:
         # a stage-1 fine-tune extended past its configured length, and the gains that extended it
         'stage_steps': [s.settings.steps for s in tr.stages],
         'finetune_gains': list(tr.finetune_gains),
+        'final_uncertainty': dict(tr.final_uncertainty),
     }
 
 
@@ -115,6 +116,7 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
     tr.stage2.verdict = dict(state.get('rotation_fit', {}))
     tr.stage_ends = list(state.get('stage_ends', []))  # absent in checkpoints written before it existed
     tr.finetune_gains = list(state.get('finetune_gains', []))
+    tr.final_uncertainty = dict(state.get('final_uncertainty', {})) if tr.finished else {}
     for i, steps in enumerate(state.get('stage_steps', [])):
         stage = tr.stages[i]
         if stage.extend_to and steps != stage.settings.steps:  # only an extension; other lengths are the config's

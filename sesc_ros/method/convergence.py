@@ -12,6 +12,8 @@ from .curriculum import Stage
 from .snapshot import Quality
 
 TURNING_YAW_RATE = 0.05  # rad/s: a sample counts as turning above this
+# how the verdicts begin that say what the data left open (the node WARNs on them, not on "running")
+WARN_REASONS = ('vehicle (nearly) stopped', 'straight-line driving only', 'undetermined:', 'uncertain:')
 
 
 class ConvergenceMonitor:
@@ -134,9 +136,23 @@ def _undetermined(q: Quality, names: set[str] | None = None, position: bool = Fa
     return out
 
 
+def uncertain_axes(final: dict[str, dict], bounds: tuple[float, float]) -> list[str]:
+    """'camera axis (sigma)' for every axis of the final estimate whose 1-sigma is above its bound
+    (deg for rotations, m for positions)."""
+    out = []
+    for n, v in final.items():
+        for key, bound, unit in (('rotation_std_deg', bounds[0], 'deg'), ('position_std_m', bounds[1], 'm')):
+            wide = [f'{a} {s:.3g} {unit}' for a, s in v.get(key, {}).items() if not s <= bound]
+            if wide:
+                out.append(f'{n} {"/".join(a.split()[0] for a in wide)} ({", ".join(wide)})')
+    return out
+
+
 def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name: str,
-                        min_speed: float, overlapping: set[str] | None = None) -> tuple[bool, str]:
-    """Converged only when the curriculum is done, the estimate is still and the drive excited it.
+                        min_speed: float, overlapping: set[str] | None = None,
+                        bounds: tuple[float, float] = (1.0, 0.1)) -> tuple[bool, str]:
+    """Converged only when the curriculum is done, the estimate is still, the drive excited it and
+    the final estimate's uncertainty is within ``bounds`` (deg, m; 1 sigma per axis).
 
     ``overlapping``: cameras that share a view with another (the spatial term constrains their
     rotation and position); a camera outside it whose rotation or position the ego-motion left
@@ -161,4 +177,9 @@ def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name
         return False, (f'undetermined: {", ".join(free)} (no overlap with another camera, and too little '
                        'turning for the ego-motion: they stay near the start); drive turns in both directions '
                        '(a position along the turning axis, the height, needs pitching or rolling motion)')
+    wide = uncertain_axes(q.final_uncertainty, bounds)
+    if wide:
+        return False, (f'uncertain: {"; ".join(wide)} above {bounds[0]:g} deg / {bounds[1]:g} m (1 sigma of the final '
+                       'estimate): the images determine it less well; a longer drive with more turns, '
+                       'or a start known that well (a prior), helps')
     return True, 'curriculum complete, parameters stable, motion sufficiently exciting'

@@ -5,16 +5,22 @@ Around the end, with the networks frozen, the spatial term over samples spread a
 gives per-sample gradients ``u_b`` and, by central differences of their mean, a curvature ``H``
 with respect to a small change of every camera: a rotation ``R exp([w])`` about the reference
 camera's x / y / z (pitch / yaw / roll) and a shift of its centre along x / y / z of the reference
-frame. Two parts make the reported standard deviation:
+frame. One more parameter, the log scale of every depth, brings in the temporal term: the spatial
+term alone cannot tell a longer baseline from deeper depth, the velocity-scaled ego-motion can.
+Four parts make the reported standard deviation:
 
 - the sandwich (robust Laplace) covariance ``H^-1 S H^-1`` with ``S`` the covariance of the mean
   gradient: how far another drive like this one would move the objective's minimum;
-- the Newton step ``-H^-1 g``: how far the estimate still is from the frozen objective's minimum
-  (an optimiser that "did not arrive" along a weak direction, docs/benchmarks.md), taken as an
-  error of that size.
+- a bias of the depth's scale that the data cannot reveal (``DEPTH_SCALE_BIAS``), carried to each
+  camera as the objective's minimum follows a scale change (a stereo baseline in proportion);
+- a floor of ``FLOOR_PX`` of a pixel: the warp the method does not resolve, as an angle and, at the
+  camera's median depth, a distance;
+- the Newton step ``-H^-1 g``, shortened to the objective's lowest value along it: how far the
+  estimate still is from the frozen objective's minimum (an optimiser that "did not arrive" along a
+  weak direction, docs/benchmarks.md), taken as an error of that size.
 
-Neither sees a bias the frozen networks share across the whole drive (a depth scale a few per cent
-short); docs/benchmarks.md measures how often the truth lies within 2 sigma.
+Other biases the frozen networks share across the whole drive stay unseen; docs/benchmarks.md
+measures how often the truth lies within 2 sigma.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..sample import Sample, collate
+from ..sample import Batch, Sample, collate
 from .geometry import axis_angle_to_matrix, matrix_to_axis_angle
 from .model import Forward, SescModel
 from .position_uncertainty import MAX_STD_M, POSITION_AXES
@@ -37,6 +43,14 @@ from .rotation_uncertainty import MAX_STD_DEG
 ROT_STEP_RAD = math.radians(0.1)  # central differences: a secant over the scale of a final error,
 POS_STEP_M = 0.01                 # large enough to average the bilinear warp's piecewise-linear grain
 CHUNK = 4                         # samples per evaluation
+SCALE_STEP = 0.01                 # of the log depth scale
+# A bias of the depth's scale that no term of one drive reveals (the depth and pose nets agree on it):
+# the stereo bench drives' baselines ended 0.2-2.2 % short (docs/benchmarks.md, issue 15's coverage)
+DEPTH_SCALE_BIAS = 0.01
+# What the method does not resolve at the training resolution: a warp of this many pixels (the stereo
+# bench drives' rotation errors were 0.02-0.16 px at 192 x 64; docs/benchmarks.md, issue 15's coverage)
+FLOOR_PX = 0.05
+LINE_STEPS = (0.0, 0.125, 0.25, 0.375, 0.5, 0.75, 1.0)  # fractions of the Newton step tried
 
 
 @dataclass
@@ -48,6 +62,8 @@ class PhotometricUncertainty:
     rotation_offset_deg: dict[str, dict[str, float]]  # Newton step to the frozen objective's minimum
     position_offset_m: dict[str, dict[str, float]]
     samples: int                                      # samples behind the gradient covariance
+    depth_scale_std: float = 0.0     # of the depths' log scale against the velocity's (0: not estimated)
+    depth_scale_offset: float = 0.0  # the log scale the temporal term's minimum asks for
 
     def as_dict(self) -> dict[str, dict]:
         """Camera -> the report's entry."""
@@ -90,61 +106,103 @@ def spread_samples(samples: Sequence[Sample], count: int, min_speed: float) -> l
     return [moving[int(i)] for i in idx]
 
 
-class _Objective:
-    """The spatial term of a few samples against a changed rig, with the networks' outputs frozen."""
+def frozen_outputs(model: SescModel, samples: list[Sample], device: torch.device, poses: bool,
+                   resolution: int) -> list[tuple[Batch, Forward]]:
+    """The networks' depth (and with ``poses`` ego-motion) for ``samples``, in chunks, without gradients."""
+    chunks = []
+    with torch.no_grad():
+        for a in range(0, len(samples), CHUNK):
+            batch = collate(samples[a:a + CHUNK], device, with_hires=resolution > 1)
+            chunks.append((batch, model(batch, with_depth=True, grad_pose=False, grad_depth=False, with_poses=poses)))
+    return chunks
 
-    def __init__(self, model: SescModel, samples: list[Sample], device: torch.device,
-                 spatial_frames: int, resolution: int) -> None:
-        self.model, self.frames, self.resolution = model, spatial_frames, max(resolution, 1)
-        self.chunks: list[tuple] = []
-        with torch.no_grad():
-            for a in range(0, len(samples), CHUNK):
-                batch = collate(samples[a:a + CHUNK], device, with_hires=self.resolution > 1)
-                out = model(batch, with_depth=True, grad_pose=False, grad_depth=False,
-                            with_poses=spatial_frames != 1)
-                self.chunks.append((batch, out))
+
+class _Objective:
+    """The extrinsics-dependent objective of some samples, their depth and ego-motion fixed, as a
+    function of a flat change ``theta``: 6 per camera but the reference (``perturb``'s delta), then,
+    with ``depth_scale``, one log scale of every depth, which the temporal term weighs against the
+    velocity-scaled ego-motion: the spatial term alone cannot tell a baseline from a depth scale."""
+
+    def __init__(self, model: SescModel, chunks: list[tuple[Batch, Forward]], spatial_frames: int,
+                 resolution: int, depth_scale: bool) -> None:
+        self.model, self.chunks, self.frames, self.resolution = model, chunks, spatial_frames, max(resolution, 1)
+        self.depth_scale = depth_scale
         with torch.no_grad():
             self.E = model.rig.stacked().detach()
+        self.n = self.E.shape[0] - 1
+        self.p = 6 * self.n + int(depth_scale)
 
-    def _loss(self, batch, out: Forward, E: Tensor) -> Tensor:
-        terms = self.model.losses(batch, out, frozenset({'spatial'}), 0, self.frames, self.resolution, extrinsics=E)
-        return terms['spatial'].double()
+    def _loss(self, batch: Batch, out: Forward, theta: Tensor) -> Tensor:
+        """The objective of one chunk at ``theta`` (p,) or one per sample (B, p)."""
+        E = perturb(self.E, theta[..., :6 * self.n].reshape(*theta.shape[:-1], self.n, 6), self.model.ref_index)
+        terms = frozenset({'spatial'})
+        if self.depth_scale:
+            B, N = batch.size
+            factor = theta[..., 6 * self.n].exp().expand(B).repeat_interleave(N).float()  # rows sample-major
+            out = Forward([out.depth[0] * factor[:, None, None, None]], out.poses)
+            terms = terms | {'temporal'}
+        t = self.model.losses(batch, out, terms, 1, self.frames, self.resolution, extrinsics=E)
+        return sum(t[k].double() for k in sorted(terms))
 
     def per_sample_gradients(self) -> Tensor:
         """(M, p): each sample's gradient, scaled so that their mean is the objective's gradient."""
-        ref, n = self.model.ref_index, self.E.shape[0] - 1
         rows = []
         for batch, out in self.chunks:
             B = batch.size[0]
-            delta = torch.zeros(B, n, 6, dtype=torch.float64, device=self.E.device, requires_grad=True)
-            (g,) = torch.autograd.grad(self._loss(batch, out, perturb(self.E, delta, ref)), delta)
-            rows.append(B * g.reshape(B, -1))
+            theta = torch.zeros(B, self.p, dtype=torch.float64, device=self.E.device, requires_grad=True)
+            (g,) = torch.autograd.grad(self._loss(batch, out, theta), theta)
+            rows.append(B * g)
         return torch.cat(rows)
 
-    def gradient(self, at: Tensor) -> Tensor:
-        """(p,) the objective's gradient with every camera changed by ``at`` (N-1, 6)."""
-        ref = self.model.ref_index
-        total, count = torch.zeros_like(at).reshape(-1), 0
+    def value(self, theta: Tensor) -> float:
+        total, count = 0.0, 0
+        with torch.no_grad():
+            for batch, out in self.chunks:
+                B = batch.size[0]
+                total, count = total + B * float(self._loss(batch, out, theta)), count + B
+        return total / count
+
+    def gradient(self, theta: Tensor) -> Tensor:
+        total, count = torch.zeros_like(theta), 0
         for batch, out in self.chunks:
-            delta = at.clone().requires_grad_(True)
-            (g,) = torch.autograd.grad(self._loss(batch, out, perturb(self.E, delta, ref)), delta)
+            at = theta.clone().requires_grad_(True)
+            (g,) = torch.autograd.grad(self._loss(batch, out, at), at)
             B = batch.size[0]
-            total, count = total + B * g.reshape(-1), count + B
+            total, count = total + B * g, count + B
         return total / count
 
 
 def curvature(objective: _Objective, rot_step: float = ROT_STEP_RAD, pos_step: float = POS_STEP_M) -> Tensor:
     """(p, p) symmetric central-difference Jacobian of the gradient."""
-    n = objective.E.shape[0] - 1
-    steps = torch.tensor([rot_step] * 3 + [pos_step] * 3, dtype=torch.float64).repeat(n)
+    steps = [rot_step] * 3 + [pos_step] * 3
+    steps = steps * objective.n + ([SCALE_STEP] if objective.depth_scale else [])
     cols = []
-    for k in range(6 * n):
-        d = torch.zeros(6 * n, dtype=torch.float64, device=objective.E.device)
-        d[k] = float(steps[k])
-        plus, minus = objective.gradient(d.reshape(n, 6)), objective.gradient(-d.reshape(n, 6))
-        cols.append((plus - minus) / (2 * steps[k]))
+    for k, h in enumerate(steps):
+        d = torch.zeros(objective.p, dtype=torch.float64, device=objective.E.device)
+        d[k] = h
+        cols.append((objective.gradient(d) - objective.gradient(-d)) / (2 * h))
     H = torch.stack(cols, 1)
     return 0.5 * (H + H.T)
+
+
+def subpixel_floor(model: SescModel, chunks: list[tuple[Batch, Forward]]) -> Tensor:
+    """(6 (N-1),) the error a warp of ``FLOOR_PX`` pixels stands for, per camera: ``FLOOR_PX / fx`` rad
+    about every axis and ``FLOOR_PX`` median depth / fx m along every axis."""
+    batch, out = chunks[0]
+    B, N = batch.size
+    fx = model.intrinsics(batch.K)[0, :, 0, 0].double()
+    depth = torch.cat([o.depth[0].reshape(b.size[0], N, -1) for b, o in chunks]).transpose(0, 1).reshape(N, -1)
+    z = depth.double().median(1).values
+    rows = [torch.cat([(FLOOR_PX / fx[i]).expand(3), (FLOOR_PX * z[i] / fx[i]).expand(3)])
+            for i in range(N) if i != model.ref_index]
+    return torch.cat(rows)
+
+
+def line_search(objective: _Objective, newton: Tensor) -> Tensor:
+    """The Newton step scaled to where the objective itself is lowest along it (``LINE_STEPS``): a
+    photometric objective is sharper at its minimum than a quadratic, so the full step overshoots."""
+    values = [objective.value(a * newton) for a in LINE_STEPS]
+    return LINE_STEPS[int(np.argmin(values))] * newton
 
 
 def _axis_dict(values: np.ndarray, axes: tuple[str, ...], cap: float) -> dict[str, float]:
@@ -154,23 +212,34 @@ def _axis_dict(values: np.ndarray, axes: tuple[str, ...], cap: float) -> dict[st
 def photometric_uncertainty(model: SescModel, samples: Sequence[Sample], device: torch.device,
                             spatial_frames: int = 0, resolution: int = 1, count: int = 32,
                             curvature_count: int = 8, min_speed: float = 1.0, rot_step: float = ROT_STEP_RAD,
-                            pos_step: float = POS_STEP_M) -> PhotometricUncertainty | None:
-    """The final estimate's per-camera, per-axis uncertainty (see the module's docstring); None for a
-    rig without overlapping cameras (no spatial term) or without samples. ``count`` samples give the
-    gradients, the first ``curvature_count`` of an even spread the curvature (2 x 6 (N-1)
-    evaluations: the cost)."""
-    names = model.rig.names
-    if len(names) < 2 or not any(model.neighbors) or not samples:
+                            pos_step: float = POS_STEP_M, depth_scale: bool = True) -> PhotometricUncertainty | None:
+    """The final estimate's per-camera, per-axis uncertainty (see the module's docstring) under the
+    networks' frozen outputs; None for a rig without overlapping cameras (no spatial term) or
+    without samples. ``count`` samples give the gradients, an even spread of ``curvature_count``
+    the curvature (2 x (6 (N-1) + 1) evaluations of them: the cost)."""
+    if len(model.rig.names) < 2 or not any(model.neighbors) or not samples:
         return None
-    was_training = model.training
+    modes = [(m, m.training) for m in model.modules()]  # the trainer's per-module freezing, restored after
     model.eval()
+    poses = spatial_frames != 1 or depth_scale
     try:
-        grads = _Objective(model, spread_samples(samples, count, min_speed), device,
-                           spatial_frames, resolution).per_sample_gradients()
-        H = curvature(_Objective(model, spread_samples(samples, curvature_count, min_speed), device,
-                                 spatial_frames, resolution), rot_step, pos_step)
+        grad = frozen_outputs(model, spread_samples(samples, count, min_speed), device, poses, resolution)
+        curv = frozen_outputs(model, spread_samples(samples, curvature_count, min_speed), device, poses, resolution)
+        return uncertainty_from_outputs(model, grad, curv, spatial_frames, resolution, rot_step, pos_step, depth_scale)
     finally:
-        model.train(was_training)
+        for m, training in modes:
+            m.training = training
+
+
+def uncertainty_from_outputs(model: SescModel, grad_chunks: list[tuple[Batch, Forward]],
+                             curvature_chunks: list[tuple[Batch, Forward]], spatial_frames: int = 0,
+                             resolution: int = 1, rot_step: float = ROT_STEP_RAD, pos_step: float = POS_STEP_M,
+                             depth_scale: bool = True) -> PhotometricUncertainty:
+    """The uncertainty around the rig's current extrinsics for given depth and ego-motion (the
+    networks', or the simulator's in a test)."""
+    objective = _Objective(model, grad_chunks, spatial_frames, resolution, depth_scale)
+    grads = objective.per_sample_gradients()
+    H = curvature(_Objective(model, curvature_chunks, spatial_frames, resolution, depth_scale), rot_step, pos_step)
     M = grads.shape[0]
     g = grads.mean(0)
     S = torch.cov(grads.T) / M if M > 1 else torch.zeros_like(H)
@@ -179,13 +248,19 @@ def photometric_uncertainty(model: SescModel, samples: Sequence[Sample], device:
     keep = vals > 1e-9 * vals.abs().max().clamp_min(1e-30)
     H_pinv = (vecs[:, keep] / vals[keep]) @ vecs[:, keep].T
     cov = H_pinv @ S @ H_pinv
-    offset = -(H_pinv @ g)
+    if depth_scale:  # the depth's shared scale bias: the rig follows a scale change as its minimum does
+        follow = torch.ones(objective.p, dtype=H.dtype, device=H.device)
+        follow[:-1] = -torch.linalg.lstsq(H[:-1, :-1], H[:-1, -1:]).solution[:, 0]
+        cov = cov + DEPTH_SCALE_BIAS**2 * torch.outer(follow, follow)
+    offset = line_search(objective, -(H_pinv @ g))
     free = vecs[:, ~keep].square().sum(1) > 0.5  # coordinates mostly along an undetermined direction
-    var = (cov.diagonal().clamp_min(0.0) + offset.square()).cpu().numpy()
-    std = np.sqrt(var)
+    floor = subpixel_floor(model, grad_chunks) ** 2
+    if depth_scale:
+        floor = torch.cat([floor, floor.new_zeros(1)])
+    std = (cov.diagonal().clamp_min(0.0) + offset.square() + floor.to(cov)).sqrt().cpu().numpy()
     std[free.cpu().numpy()] = np.inf
     off = offset.cpu().numpy()
-    others = [n for i, n in enumerate(names) if i != model.ref_index]
+    others = [n for i, n in enumerate(model.rig.names) if i != model.ref_index]
     rot_std, pos_std, rot_off, pos_off = {}, {}, {}, {}
     for j, n in enumerate(others):
         s, o = std[6 * j:6 * j + 6], off[6 * j:6 * j + 6]
@@ -193,4 +268,5 @@ def photometric_uncertainty(model: SescModel, samples: Sequence[Sample], device:
         pos_std[n] = _axis_dict(s[3:], POSITION_AXES, MAX_STD_M)
         rot_off[n] = {a: float(v) for a, v in zip(ROTATION_AXES, np.degrees(o[:3]), strict=True)}
         pos_off[n] = {a: float(v) for a, v in zip(POSITION_AXES, o[3:], strict=True)}
-    return PhotometricUncertainty(rot_std, pos_std, rot_off, pos_off, M)
+    scale = (float(std[-1]), float(off[-1])) if depth_scale else (0.0, 0.0)
+    return PhotometricUncertainty(rot_std, pos_std, rot_off, pos_off, M, *scale)

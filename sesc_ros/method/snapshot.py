@@ -21,6 +21,8 @@ class Quality:
     converged: bool = False
     reason: str = 'not started'
     rotation_fit: dict[str, dict] = field(default_factory=dict)  # stage 2's guard verdict per camera
+    # the final estimate's 1-sigma per camera and axis (method/photometric_uncertainty.py; after the curriculum)
+    final_uncertainty: dict[str, dict] = field(default_factory=dict)
 
 
 @dataclass

@@ -28,6 +28,7 @@ from .frozen_cache import FrozenNetCache
 from .geometry import euler_to_matrix
 from .model import SescModel
 from .networks import select_device
+from .photometric_uncertainty import photometric_uncertainty
 from .rig import LearnableRig
 from .rig_layout import OPTICAL_IN_BASE, configured_positions, reference_orientation, translations_from_positions
 from .rotation_stage import MIN_ODOMETRY_TURN_DEG, RotationStage
@@ -92,6 +93,7 @@ class Trainer:
         self.rig_size = 0.0  # a stage that keeps the rig's scale holds it at this size (m); 0: free
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
+        self.final_uncertainty: dict[str, dict] = {}  # the end's per-camera 1-sigma (photometric_uncertainty)
         self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
         self.finetune_gains: list[float] = []  # the pose net's yaw gain after each stage-1 fine-tune block
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
@@ -280,7 +282,21 @@ class Trainer:
         self.guard.stage_started()
         if not self.finished:  # the last stage's window stays for the final quality signals
             self.monitor.clear_window()
+        else:
+            self.final_uncertainty = self._final_uncertainty()
         self.save_checkpoint()
+
+    def _final_uncertainty(self) -> dict[str, dict]:
+        """Each camera's per-axis 1-sigma around the end, from the last stage's spatial term with the
+        networks frozen (empty when off, or without overlapping cameras)."""
+        tc = self.cfg.train
+        if tc.uncertainty_samples <= 0 or not tc.use_extrinsics:
+            return {}
+        last = self.stages[-1].settings
+        u = photometric_uncertainty(self.model, self.source, self.device, last.spatial_frames, last.resolution,
+                                    tc.uncertainty_samples, tc.uncertainty_curvature_samples,
+                                    self.cfg.ingest.min_speed)
+        return u.as_dict() if u is not None else {}
 
     # ---- one step -------------------------------------------------------------------------------
     def _stage_terms(self, stage: Stage) -> tuple[dict[str, torch.Tensor], list[Sample]]:
@@ -410,8 +426,11 @@ class Trainer:
     def quality(self) -> Quality:
         q = self.monitor.quality()
         q.rotation_fit = {n: dict(v) for n, v in self.stage2.verdict.items()}
+        q.final_uncertainty = {n: dict(v) for n, v in self.final_uncertainty.items()}
+        tc = self.cfg.train
         q.converged, q.reason = convergence_verdict(q, self.global_step, self.finished, self.stage.name,
-                                                    self.cfg.ingest.min_speed, self._overlapping)
+                                                    self.cfg.ingest.min_speed, self._overlapping,
+                                                    (tc.determined_std_deg, tc.determined_std_m))
         return q
 
     def _make_snapshot(self, losses: dict[str, float], dt: float) -> Snapshot:

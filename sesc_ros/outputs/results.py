@@ -85,6 +85,8 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
             entry['uncertainty'] = {'rotation_spread_deg': round(q.rot_spread_deg.get(c.name, float('nan')), 5),
                                     'translation_spread_m': round(q.trans_spread_m.get(c.name, float('nan')), 6),
                                     'what': 'RMS spread of the estimate over the last window of steps'}
+            if c.name in q.final_uncertainty:
+                entry['uncertainty'].update(_final_entry(q.final_uncertainty[c.name]))
         cams.append(entry)
     doc = {
         'format': FORMAT, 'direction': DIRECTION, 'reference': reference, 'reference_frame_id': ref_frame,
@@ -122,6 +124,15 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
     if log:
         plot_convergence(out_dir / 'convergence.png', log, reference, ground_truth, stage_names or [])
     return report
+
+
+def _final_entry(final: dict[str, dict]) -> dict:
+    """A camera's final 1-sigma per axis (and the Newton step inside it), rounded for the files."""
+    out = {k: {a: round(float(v), 6) for a, v in axes.items()} for k, axes in final.items()}
+    out['what_std'] = ('1 sigma of the final estimate per axis of the reference camera (rotation about x / y / z: '
+                       'pitch / yaw / roll; centre along x / y / z): the photometric objective\'s spread over the '
+                       'drive and its distance to the frozen networks\' minimum (method/photometric_uncertainty.py)')
+    return out
 
 
 def refined_intrinsics(corrections: dict[str, dict[str, float]], camera_info: dict) -> dict[str, np.ndarray]:

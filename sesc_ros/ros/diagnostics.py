@@ -7,6 +7,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from ..method.convergence import WARN_REASONS
 from ..transforms import rpy_from_matrix
 
 
@@ -69,7 +70,7 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
     elif abs(speed) < node.cfg.ingest.min_speed:
         level, msg = DiagnosticStatus.WARN, (f'vehicle stopped ({speed:.2f} m/s < ingest.min_speed): '
                                              f'no supervision, samples gated')
-    elif snap.global_step > 0 and not q.converged and ('straight' in q.reason or 'stopped' in q.reason):
+    elif snap.global_step > 0 and not q.converged and q.reason.startswith(WARN_REASONS):
         level, msg = DiagnosticStatus.WARN, q.reason
     else:
         level, msg = DiagnosticStatus.OK, q.reason
@@ -96,6 +97,10 @@ def trainer_diagnostics(node, snap) -> DiagnosticArray:
             cam_values['position_std_motion_m'] = ' '.join(
                 f'{a}=' + ('open' if a in fit['position_undetermined'] else f'{v:.3f}')
                 for a, v in fit['position_std_motion_m'].items())
+        final = q.final_uncertainty.get(name, {})
+        if final:  # the final estimate's 1 sigma per axis (after the curriculum)
+            for key, fmt in (('rotation_std_deg', '.3f'), ('position_std_m', '.4f')):
+                cam_values[f'final_{key}'] = ' '.join(f'{a}={v:{fmt}}' for a, v in final[key].items())
         if age > stale_s:
             statuses.append(_status(node, DiagnosticStatus.STALE, f'camera {name}',
                                          f'no image for {age:.1f} s', cam_values))
