@@ -80,6 +80,21 @@ def summary(runs: list[dict]) -> None:
               f'median |Newton offset| {np.median(off):.4g}')
 
 
+def markdown(runs: list[dict]) -> None:
+    """One table row per drive: coverage and widths per kind, for docs/benchmarks.md."""
+    print('| drive | axes | rotation: within 2 sigma | median sigma / median abs error (deg) '
+          '| position: within 2 sigma | median sigma / median abs error (mm) | seconds |')
+    print('|---|---|---|---|---|---|---|')
+    for run in runs:
+        cells = []
+        for kind, unit in (('rotation_deg', 1.0), ('position_m', 1000.0)):
+            rows = [r for r in run['rows'] if r['kind'] == kind]
+            err = np.abs([r['error'] for r in rows]) * unit
+            std = np.array([r['std'] for r in rows]) * unit
+            cells += [f'{int((err <= 2 * std).sum())} / {len(rows)}', f'{np.median(std):.3g} / {np.median(err):.3g}']
+        print(f'| {Path(run["bag"]).name} | {len(run["rows"])} | ' + ' | '.join(cells) + f' | {run["seconds"]} |')
+
+
 def plot(runs: list[dict], path: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
@@ -106,8 +121,9 @@ def plot(runs: list[dict], path: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('runs', nargs='+', help='RESULTS_DIR:CONFIG')
+    ap.add_argument('runs', nargs='*', help='RESULTS_DIR:CONFIG')
     ap.add_argument('--json', type=Path)
+    ap.add_argument('--from-json', type=Path, help='summarise and plot the runs of an earlier --json')
     ap.add_argument('--plot', type=Path)
     ap.add_argument('--count', type=int, default=32, help='samples behind the gradients')
     ap.add_argument('--curvature-count', type=int, default=8, help='samples behind the curvature')
@@ -116,7 +132,7 @@ def main() -> None:
     ap.add_argument('--threads', type=int, default=0, help='torch threads (0: every core)')
     ap.add_argument('--no-depth-scale', action='store_true', help='leave the depth scale out of the problem')
     args = ap.parse_args()
-    runs = []
+    runs = json.loads(args.from_json.read_text()) if args.from_json else []
     for spec in args.runs:
         results, config = spec.split(':', 1)
         run = measure(Path(results), config, args.threads, count=args.count, curvature_count=args.curvature_count,
@@ -134,6 +150,7 @@ def main() -> None:
             args.json.write_text(json.dumps(runs, indent=1))
     print('all runs:')
     summary(runs)
+    markdown(runs)
     if args.plot:
         plot(runs, args.plot)
 

@@ -19,7 +19,10 @@ DEMO_CONFIG = 'config/ddad6.yaml'
 # 0.119 m / 0.53 deg in 34 s more (docs/benchmarks.md "The polish as a default stage").
 DEMO_OVERRIDES = ['train.stages.monodepth.steps=150', 'train.stages.rotation.steps=600',
                   'train.stages.extrinsics.steps=450', 'train.stages.end_to_end.steps=150',
-                  'train.skip_stages=[polish]']
+                  'train.skip_stages=[polish]',
+                  # the final uncertainty costs six cameras about 3 minutes on 2 cores (docs/benchmarks.md):
+                  # more than the demo's stage 4; --set train.uncertainty_samples=32 turns it on
+                  'train.uncertainty_samples=0']
 
 
 def _demo(args: argparse.Namespace) -> int:
