@@ -53,7 +53,8 @@ def sample_bag_run() -> dict:
     from sesc_ros.method.trainer import Trainer
 
     overrides = [f'train.stages.{k}.steps={v["steps"] - (1 if k != "rotation" else 0)}' for k, v in SHORT.items()]
-    cfg = load_config(ROOT / 'config' / 'ddad6.yaml', [*overrides, 'train.threads=1', 'train.checkpoint_every=0'])
+    cfg = load_config(ROOT / 'config' / 'ddad6.yaml', [*overrides, 'train.threads=1', 'train.checkpoint_every=0',
+                                                          'train.uncertainty_samples=0'])
     ing = ingest_bag(ROOT / 'bags' / 'ddad6_sample', cfg, progress=False)
     names = [c.name for c in ing.cfg.cameras]
     return _run(Trainer(ing.cfg, names, ing.samples, prior=choose_prior(ing, names, True)))

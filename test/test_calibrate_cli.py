@@ -16,7 +16,7 @@ from sesc_ros.sim.simulate import SimConfig, simulate
 TINY = ['model.height=64', 'model.width=64', 'model.encoder_channels=[8,8,8,8,8]',
         'model.decoder_channels=[8,8,8,8,8]', 'model.scales=1', 'train.checkpoint_every=0',
         'train.stages.monodepth.steps=2', 'train.stages.rotation.steps=3', 'train.stages.extrinsics.steps=3',
-        'train.stages.end_to_end.steps=2', 'train.stages.polish.steps=2']
+        'train.stages.end_to_end.steps=2', 'train.stages.polish.steps=2', 'train.uncertainty_curvature_samples=4']
 
 
 @pytest.fixture(scope='module')
