@@ -51,7 +51,8 @@ def test_two_drives_give_a_shared_rig_and_one_residual_each(drives, tmp_path, ca
     right = next(c for c in doc['cameras'] if c['name'] == 'right')['uncertainty']
     assert set(right['rotation_std_deg']) == {'pitch', 'yaw', 'roll'}
     assert set(right['position_std_m']) == {'x', 'y', 'z'}
-    assert all(0 < v < 180 for v in right['rotation_std_deg'].values())
+    # (two steps a stage of untrained tiny networks: an axis may be reported undetermined, 180 deg)
+    assert all(0 < v <= 180 for v in right['rotation_std_deg'].values())
     assert 'the final estimate, 1 sigma per axis' in printed and '\nright ' in printed
     assert main(['evaluate', str(out), str(drives[0] / 'ground_truth.yaml')]) == 0
 
