@@ -164,6 +164,8 @@ class NodeConfig:
     tf_wait_s: float = 5.0                 # wait this long for /tf_static to mount every camera before
                                            # training without it (0: don't wait); images wait too
     after_convergence: str = 'refine'      # refine (keep training at the last stage, the polish) | idle
+    final_uncertainty: bool = False        # compute train.uncertainty_samples' final 1 sigma on the node too: it
+                                           # holds the trainer thread (3 min on six cameras, 2 cores) at every end
     load_on_start: str = ''                # a checkpoint.pt to resume from
     save_dir: str = 'results/live'         # ~/save writes the results folder here
     gil_switch_ms: float = 0.5             # Python's thread switch interval: callbacks get the GIL promptly

@@ -16,7 +16,7 @@ FRAMES = {n: f'cam_{n}' for n in ('front', 'front_left', 'front_right', 'back_le
 # tiny networks trained from scratch (the shipped networks are for 96x160)
 TINY = ['model.height=64', 'model.width=96', 'model.encoder_channels=[8,8,8,8,8]',
         'model.decoder_channels=[8,8,8,8,8]', 'model.scales=1', 'train.init_checkpoint=',
-        'train.checkpoint_every=0', 'train.uncertainty_samples=8', 'train.uncertainty_curvature_samples=4']
+        'train.checkpoint_every=0']
 LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 

@@ -187,6 +187,8 @@ class CalibratorNode(Node):
 
     # ---- trainer lifecycle ------------------------------------------------------------------
     def _start_trainer(self, checkpoint: str = '') -> None:
+        if not self.cfg.node.final_uncertainty:  # off unless asked for (it blocks the trainer thread)
+            self.cfg.train.uncertainty_samples = 0
         # one core stays with the callbacks (decode + enqueue) when train.threads is auto
         trainer = Trainer(self.cfg, self.names, self.buffer, prior=self.prior,
                           checkpoint_dir=self.cfg.node.save_dir, reserve_cores=1)
