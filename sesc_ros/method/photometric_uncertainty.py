@@ -254,7 +254,8 @@ def uncertainty_from_outputs(model: SescModel, grad_chunks: list[tuple[Batch, Fo
         cov = cov + DEPTH_SCALE_BIAS**2 * torch.outer(follow, follow)
     offset = line_search(objective, -(H_pinv @ g))
     free = vecs[:, ~keep].square().sum(1) > 0.5  # coordinates mostly along an undetermined direction
-    floor = subpixel_floor(model, grad_chunks) ** 2
+    with torch.no_grad():  # (learned intrinsics carry a gradient)
+        floor = subpixel_floor(model, grad_chunks) ** 2
     if depth_scale:
         floor = torch.cat([floor, floor.new_zeros(1)])
     std = (cov.diagonal().clamp_min(0.0) + offset.square() + floor.to(cov)).sqrt().cpu().numpy()
