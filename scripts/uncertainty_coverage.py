@@ -23,11 +23,14 @@ import torch
 
 from sesc_ros.calibrate import ingest_bag
 from sesc_ros.config import load_config
-from sesc_ros.method.photometric_uncertainty import extrinsics_error, photometric_uncertainty
+from sesc_ros.method.photometric_uncertainty import (
+    POSITION_AXES,
+    ROTATION_AXES,
+    extrinsics_error,
+    photometric_uncertainty,
+)
 from sesc_ros.method.trainer import Trainer
 from sesc_ros.outputs.groundtruth import read_ground_truth
-
-ROT, POS = ('pitch', 'yaw', 'roll'), ('x', 'y', 'z')
 
 
 def measure(results: Path, config: str, threads: int = 0, **options) -> dict:
@@ -56,10 +59,10 @@ def measure(results: Path, config: str, threads: int = 0, **options) -> dict:
     for i, n in enumerate(names):
         if n not in u.rotation_std_deg:
             continue
-        for j, a in enumerate(ROT):
+        for j, a in enumerate(ROTATION_AXES):
             rows.append({'camera': n, 'axis': a, 'kind': 'rotation_deg', 'error': float(np.degrees(err[i, j])),
                          'std': u.rotation_std_deg[n][a], 'offset': u.rotation_offset_deg[n][a]})
-        for j, a in enumerate(POS):
+        for j, a in enumerate(POSITION_AXES):
             rows.append({'camera': n, 'axis': a, 'kind': 'position_m', 'error': float(err[i, 3 + j]),
                          'std': u.position_std_m[n][a], 'offset': u.position_offset_m[n][a]})
     return {'results': str(results), 'bag': bag, 'seconds': round(seconds, 1), 'rows': rows,

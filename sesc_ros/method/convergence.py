@@ -142,9 +142,9 @@ def uncertain_axes(final: dict[str, dict], bounds: tuple[float, float]) -> list[
     out = []
     for n, v in final.items():
         for key, bound, unit in (('rotation_std_deg', bounds[0], 'deg'), ('position_std_m', bounds[1], 'm')):
-            wide = [f'{a} {s:.3g} {unit}' for a, s in v.get(key, {}).items() if not s <= bound]
+            wide = [(a, s) for a, s in v.get(key, {}).items() if not s <= bound]
             if wide:
-                out.append(f'{n} {"/".join(a.split()[0] for a in wide)} ({", ".join(wide)})')
+                out.append(f'{n} {"/".join(a for a, _ in wide)} ({", ".join(f"{a} {s:.3g} {unit}" for a, s in wide)})')
     return out
 
 

@@ -265,9 +265,8 @@ class SescModel(nn.Module):
         B, N = batch.size
         result: dict[str, Tensor] = {}
         # (N, 4, 4) float64, or (B, N, 4, 4) with per-sequence residuals
-        if extrinsics is None:
-            extrinsics = self.rig.stacked(batch.sequence if self.rig.sequences > 1 else None)
-        E = extrinsics
+        E = extrinsics if extrinsics is not None else self.rig.stacked(
+            batch.sequence if self.rig.sequences > 1 else None)
         if self.rig.sequences > 1 and terms & {'spatial', 'pose_consistency'}:
             result['sequence_residual'] = (tc.sequence_residual_weight * self.rig.residual_penalty()).float()
         if 'pose_consistency' in terms:

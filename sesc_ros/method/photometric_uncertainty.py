@@ -72,16 +72,20 @@ class PhotometricUncertainty:
                     'position_offset_m': self.position_offset_m[n]} for n in self.rotation_std_deg}
 
 
+def _centres(E: Tensor) -> Tensor:
+    """(N, 3) each camera's centre in the reference frame from ``T_{cam <- ref}`` (N, 4, 4)."""
+    return -(E[:, :3, :3].transpose(-1, -2) @ E[:, :3, 3:])[..., 0]
+
+
 def perturb(E: Tensor, delta: Tensor, ref_index: int) -> Tensor:
     """Extrinsics ``E`` (N, 4, 4) ``T_{cam <- ref}`` changed by ``delta`` (..., N-1, 6) for every camera
     but the reference: rotation ``R exp([w])`` (w about the reference axes, rad) and centre
     ``c + dc`` (reference frame, m). Returns (..., N, 4, 4)."""
     zero = delta.new_zeros(*delta.shape[:-2], 1, 6)
     d = torch.cat([delta[..., :ref_index, :], zero, delta[..., ref_index:, :]], -2)
-    R, t = E[:, :3, :3], E[:, :3, 3:]
-    centre = -(R.transpose(-1, -2) @ t)[..., 0]
+    R = E[:, :3, :3]
     R_new = R @ axis_angle_to_matrix(d[..., :3].reshape(-1, 3)).reshape(*d.shape[:-1], 3, 3)
-    c_new = centre + d[..., 3:]
+    c_new = _centres(E) + d[..., 3:]
     out = torch.eye(4, dtype=E.dtype, device=E.device).expand(*d.shape[:-1], 4, 4).clone()
     out[..., :3, :3] = R_new
     out[..., :3, 3] = -(R_new @ c_new[..., None])[..., 0]
@@ -93,9 +97,7 @@ def extrinsics_error(E_est: Tensor, E_true: Tensor) -> Tensor:
     reference axes (rad) and centre shift (m)."""
     R_e, R_t = E_est[:, :3, :3], E_true[:, :3, :3]
     w = matrix_to_axis_angle(R_e.transpose(-1, -2) @ R_t)
-    c_e = -(R_e.transpose(-1, -2) @ E_est[:, :3, 3:])[..., 0]
-    c_t = -(R_t.transpose(-1, -2) @ E_true[:, :3, 3:])[..., 0]
-    return torch.cat([w, c_t - c_e], -1)
+    return torch.cat([w, _centres(E_true) - _centres(E_est)], -1)
 
 
 def spread_samples(samples: Sequence[Sample], count: int, min_speed: float) -> list[Sample]:
@@ -185,6 +187,7 @@ def curvature(objective: _Objective, rot_step: float = ROT_STEP_RAD, pos_step: f
     return 0.5 * (H + H.T)
 
 
+@torch.no_grad()  # learned intrinsics carry a gradient
 def subpixel_floor(model: SescModel, chunks: list[tuple[Batch, Forward]]) -> Tensor:
     """(6 (N-1),) the error a warp of ``FLOOR_PX`` pixels stands for, per camera: ``FLOOR_PX / fx`` rad
     about every axis and ``FLOOR_PX`` median depth / fx m along every axis."""
@@ -254,8 +257,7 @@ def uncertainty_from_outputs(model: SescModel, grad_chunks: list[tuple[Batch, Fo
         cov = cov + DEPTH_SCALE_BIAS**2 * torch.outer(follow, follow)
     offset = line_search(objective, -(H_pinv @ g))
     free = vecs[:, ~keep].square().sum(1) > 0.5  # coordinates mostly along an undetermined direction
-    with torch.no_grad():  # (learned intrinsics carry a gradient)
-        floor = subpixel_floor(model, grad_chunks) ** 2
+    floor = subpixel_floor(model, grad_chunks) ** 2
     if depth_scale:
         floor = torch.cat([floor, floor.new_zeros(1)])
     std = (cov.diagonal().clamp_min(0.0) + offset.square() + floor.to(cov)).sqrt().cpu().numpy()

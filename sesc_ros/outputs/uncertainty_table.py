@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-ROTATION_AXES = ('pitch', 'yaw', 'roll')
-POSITION_AXES = ('x', 'y', 'z')
-
 
 def format_uncertainty(final: dict[str, dict], title: str = '') -> str:
     """Per camera: rotation 1-sigma about the reference camera's x / y / z (pitch / yaw / roll, deg)
@@ -15,7 +12,7 @@ def format_uncertainty(final: dict[str, dict], title: str = '') -> str:
     lines = [title] if title else []
     lines.append(f'{"camera":<{w}}  {"rot 1-sigma pitch / yaw / roll [deg]":>38}  {"pos 1-sigma x / y / z [mm]":>28}')
     for name, v in final.items():
-        rot = ' / '.join(f'{v["rotation_std_deg"][a]:8.3f}' for a in ROTATION_AXES)
-        pos = ' / '.join(f'{1000 * v["position_std_m"][a]:7.1f}' for a in POSITION_AXES)
+        rot = ' / '.join(f'{s:8.3f}' for s in v['rotation_std_deg'].values())  # pitch / yaw / roll
+        pos = ' / '.join(f'{1000 * s:7.1f}' for s in v['position_std_m'].values())  # x / y / z
         lines.append(f'{name:<{w}}  {rot:>38}  {pos:>28}')
     return '\n'.join(lines)
