@@ -55,7 +55,7 @@ def main() -> None:
         if guard:
             for n, v in trainer.rotation_fit.items():
                 print(f'  {n}: {v["reason"]}; floor {v.get("rotation_std_floor_deg")}; '
-                      f'undetermined {v.get("undetermined")}', flush=True)
+                      f'undetermined {v.get("undetermined")}; spatial check {v.get("spatial_check")}', flush=True)
 
 
 if __name__ == '__main__':

@@ -40,6 +40,30 @@ def tiny_config():
 
     return make
 
+@pytest.fixture(scope='session')
+def stereo_truth(tmp_path_factory):
+    """A 2 s simulated stereo drive at 192 x 64 with the simulator's depth and ego-motion
+    (bench.scale.simulated_truth: a trainer, its batch of every frame, the true depth and motion)."""
+    from sesc_ros.bench.scale import simulated_truth
+    from sesc_ros.config import config_from_dict
+    from sesc_ros.sim.simulate import SimConfig, simulate
+
+    cfg = SimConfig(rig='stereo', width=192, height=64, seconds=2.0, seed=3, workers=1, depth=True)
+    drive = simulate(cfg, tmp_path_factory.mktemp('stereo_truth') / 'drive', progress=False)
+    return simulated_truth(str(drive), config_from_dict({'model': {'height': 64, 'width': 192}}), every=1)
+
+
+def true_chunks(truth, chunk: int = 4):
+    """The drive's batch in chunks of ``chunk`` samples, each with the true depth and ego-motion as
+    the networks' frozen outputs."""
+    from sesc_ros.method.model import Forward
+
+    batch, B = truth.batch, truth.batch.size[0]
+    return [(batch.select(list(range(a, min(a + chunk, B)))),
+             Forward([truth.true_depth[a:a + chunk].flatten(0, 1)], truth.true_motion[a:a + chunk]))
+            for a in range(0, B, chunk)]
+
+
 # one intra-op thread: tests never oversubscribe the 2 CI cores (subprocess tests run beside them)
 import torch  # noqa: E402
 

@@ -8,30 +8,11 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import true_chunks
 
-from sesc_ros.config import config_from_dict
 from sesc_ros.method.convergence import convergence_verdict
-from sesc_ros.method.model import Forward
 from sesc_ros.method.photometric_uncertainty import CHUNK, extrinsics_error, perturb, uncertainty_from_outputs
 from sesc_ros.method.snapshot import Quality
-from sesc_ros.sim.simulate import SimConfig, simulate
-
-
-@pytest.fixture(scope='module')
-def truth(tmp_path_factory):
-    from sesc_ros.bench.scale import simulated_truth
-
-    cfg = SimConfig(rig='stereo', width=192, height=64, seconds=2.0, seed=3, workers=1, depth=True)
-    drive = simulate(cfg, tmp_path_factory.mktemp('uncertainty') / 'drive', progress=False)
-    return simulated_truth(str(drive), config_from_dict({'model': {'height': 64, 'width': 192}}), every=1)
-
-
-def _true_chunks(truth):
-    batch, B = truth.batch, truth.batch.size[0]
-    depth = truth.true_depth
-    return [(batch.select(list(range(a, min(a + CHUNK, B)))),
-             Forward([depth[a:a + CHUNK].flatten(0, 1)], truth.true_motion[a:a + CHUNK]))
-            for a in range(0, B, CHUNK)]
 
 
 def test_perturb_and_extrinsics_error_are_inverse():
@@ -50,11 +31,12 @@ def test_perturb_and_extrinsics_error_are_inverse():
     assert torch.allclose(c(perturb(E, shift, 0)[1]) - c(E[1]), torch.tensor([0, 0, 0.03], dtype=torch.float64))
 
 
-def test_newton_step_points_back_to_the_truth_which_lies_within_two_sigma(truth):
+def test_newton_step_points_back_to_the_truth_which_lies_within_two_sigma(stereo_truth):
+    truth = stereo_truth
     model, names = truth.trainer.model, truth.names
     E_true = torch.from_numpy(np.stack([truth.ground_truth.camera(n).T_cam_from_ref for n in names]))
     right = names.index('right')
-    chunks = _true_chunks(truth)
+    chunks = true_chunks(stereo_truth, CHUNK)
 
     def at(moved: list[float]):
         """The uncertainty with the right camera moved off the truth by pitch / yaw / roll (deg) and

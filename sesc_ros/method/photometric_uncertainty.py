@@ -26,7 +26,8 @@ measures how often the truth lies within 2 sigma.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,6 +109,19 @@ def spread_samples(samples: Sequence[Sample], count: int, min_speed: float) -> l
     return [moving[int(i)] for i in idx]
 
 
+@contextmanager
+def evaluating(model: SescModel) -> Iterator[None]:
+    """Every module in eval mode (BatchNorm's running statistics), the trainer's per-module
+    freezing restored after."""
+    modes = [(m, m.training) for m in model.modules()]
+    model.eval()
+    try:
+        yield
+    finally:
+        for m, training in modes:
+            m.training = training
+
+
 def frozen_outputs(model: SescModel, samples: list[Sample], device: torch.device, poses: bool,
                    resolution: int) -> list[tuple[Batch, Forward]]:
     """The networks' depth (and with ``poses`` ego-motion) for ``samples``, in chunks, without gradients."""
@@ -119,18 +133,19 @@ def frozen_outputs(model: SescModel, samples: list[Sample], device: torch.device
     return chunks
 
 
-class _Objective:
+class FrozenObjective:
     """The extrinsics-dependent objective of some samples, their depth and ego-motion fixed, as a
     function of a flat change ``theta``: 6 per camera but the reference (``perturb``'s delta), then,
     with ``depth_scale``, one log scale of every depth, which the temporal term weighs against the
     velocity-scaled ego-motion: the spatial term alone cannot tell a baseline from a depth scale."""
 
     def __init__(self, model: SescModel, chunks: list[tuple[Batch, Forward]], spatial_frames: int,
-                 resolution: int, depth_scale: bool) -> None:
+                 resolution: int, depth_scale: bool, extrinsics: Tensor | None = None) -> None:
+        """``extrinsics`` (N, 4, 4): the rig that ``theta`` = 0 stands for (default: the model's)."""
         self.model, self.chunks, self.frames, self.resolution = model, chunks, spatial_frames, max(resolution, 1)
         self.depth_scale = depth_scale
         with torch.no_grad():
-            self.E = model.rig.stacked().detach()
+            self.E = (model.rig.stacked() if extrinsics is None else extrinsics).detach()
         self.n = self.E.shape[0] - 1
         self.p = 6 * self.n + int(depth_scale)
 
@@ -174,7 +189,7 @@ class _Objective:
         return total / count
 
 
-def curvature(objective: _Objective, rot_step: float = ROT_STEP_RAD, pos_step: float = POS_STEP_M) -> Tensor:
+def curvature(objective: FrozenObjective, rot_step: float = ROT_STEP_RAD, pos_step: float = POS_STEP_M) -> Tensor:
     """(p, p) symmetric central-difference Jacobian of the gradient."""
     steps = [rot_step] * 3 + [pos_step] * 3
     steps = steps * objective.n + ([SCALE_STEP] if objective.depth_scale else [])
@@ -201,7 +216,7 @@ def subpixel_floor(model: SescModel, chunks: list[tuple[Batch, Forward]]) -> Ten
     return torch.cat(rows)
 
 
-def line_search(objective: _Objective, newton: Tensor) -> Tensor:
+def line_search(objective: FrozenObjective, newton: Tensor) -> Tensor:
     """The Newton step scaled to where the objective itself is lowest along it (``LINE_STEPS``): a
     photometric objective is sharper at its minimum than a quadratic, so the full step overshoots."""
     values = [objective.value(a * newton) for a in LINE_STEPS]
@@ -222,16 +237,11 @@ def photometric_uncertainty(model: SescModel, samples: Sequence[Sample], device:
     the curvature (2 x (6 (N-1) + 1) evaluations of them: the cost)."""
     if len(model.rig.names) < 2 or not any(model.neighbors) or not samples:
         return None
-    modes = [(m, m.training) for m in model.modules()]  # the trainer's per-module freezing, restored after
-    model.eval()
     poses = spatial_frames != 1 or depth_scale
-    try:
+    with evaluating(model):
         grad = frozen_outputs(model, spread_samples(samples, count, min_speed), device, poses, resolution)
         curv = frozen_outputs(model, spread_samples(samples, curvature_count, min_speed), device, poses, resolution)
         return uncertainty_from_outputs(model, grad, curv, spatial_frames, resolution, rot_step, pos_step, depth_scale)
-    finally:
-        for m, training in modes:
-            m.training = training
 
 
 def uncertainty_from_outputs(model: SescModel, grad_chunks: list[tuple[Batch, Forward]],
@@ -240,9 +250,9 @@ def uncertainty_from_outputs(model: SescModel, grad_chunks: list[tuple[Batch, Fo
                              depth_scale: bool = True) -> PhotometricUncertainty:
     """The uncertainty around the rig's current extrinsics for given depth and ego-motion (the
     networks', or the simulator's in a test)."""
-    objective = _Objective(model, grad_chunks, spatial_frames, resolution, depth_scale)
+    objective = FrozenObjective(model, grad_chunks, spatial_frames, resolution, depth_scale)
     grads = objective.per_sample_gradients()
-    H = curvature(_Objective(model, curvature_chunks, spatial_frames, resolution, depth_scale), rot_step, pos_step)
+    H = curvature(FrozenObjective(model, curvature_chunks, spatial_frames, resolution, depth_scale), rot_step, pos_step)
     M = grads.shape[0]
     g = grads.mean(0)
     S = torch.cov(grads.T) / M if M > 1 else torch.zeros_like(H)

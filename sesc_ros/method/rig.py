@@ -99,6 +99,11 @@ class LearnableRig(nn.Module):
         rows.insert(self.names.index(self.reference), ref_value)
         return torch.stack(rows)
 
+    def stacked_at(self, euler: Tensor, translation: Tensor) -> Tensor:
+        """(N, 4, 4) in the order of ``names`` for other values (N-1, 3) of the shared rig's parameters."""
+        T = make_transform(euler_to_matrix(euler), translation)
+        return self._with_reference(T, torch.eye(4, dtype=T.dtype, device=T.device))
+
     def rotations(self) -> Tensor:
         """(N, 3, 3) in the order of ``names`` (identity for the reference)."""
         eye = torch.eye(3, dtype=torch.float64, device=self.euler.device)

@@ -34,6 +34,7 @@ from .rig_layout import OPTICAL_IN_BASE, configured_positions, reference_orienta
 from .rotation_stage import MIN_ODOMETRY_TURN_DEG, RotationStage
 from .snapshot import Quality, Snapshot
 from .stage2_centres import translations_after_rotation
+from .stage2_check import FRACTIONS, check_corrections, overlapping
 from .step_guard import StepGuard
 
 MAX_LOG_ROWS = 20_000
@@ -99,8 +100,7 @@ class Trainer:
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
         self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
         self._lock = threading.Lock()
-        nb = self.model.neighbors  # cameras in a spatial pair: their rotation is fully constrained by it
-        self._overlapping = {names[c] for c, ns in enumerate(nb) if ns} | {names[n] for ns in nb for n in ns}
+        self._overlapping = overlapping(self.model)  # cameras in a spatial pair: their rotation is constrained by it
         self._snapshot = self._make_snapshot({}, 0.0)
         if cfg.train.init_checkpoint:
             self.load_networks(resolve_data_path(cfg.train.init_checkpoint))
@@ -260,8 +260,30 @@ class Trainer:
                                             rule, fitted)
             rig.translation[rows] = t
 
+    def _check_stage_2(self, start: torch.Tensor) -> None:
+        """The overlap's spatial term scales back each prior camera's stage-2 change where it asks
+        for less of it (stage2_check.py); the verdict records what it kept."""
+        st2 = self.stage2
+        cams = [n for n in st2.prior_sigma_deg if not st2.verdict.get(n, {}).get('kept_start')]
+        check = check_corrections(self.model, self.source, self.device, start, cams,
+                                  min_speed=self.cfg.ingest.min_speed,
+                                  combine=self.dist.sum)
+        if check is None:
+            return
+        for n, f in check.kept.items():
+            v = st2.verdict[n]
+            v['spatial_check'] = {'kept_fraction': f, 'spatial_loss_at': dict(zip(map(str, FRACTIONS), check.losses[n],
+                                                                                 strict=True))}
+            v['change_fit_kept_deg'] = {a: [fit, round(kept * f, 4)] for a, (fit, kept) in
+                                        v['change_fit_kept_deg'].items()}
+            if f < 1.0:
+                v['reason'] += f'; the overlap kept {f:.2f} of the change'
+
     def _advance(self) -> None:
         if self.stage.full_batch_motion:
+            with torch.no_grad():  # stage 2 trains the rotations alone: its start is the start's rotations
+                start = self.rig.stacked_at(self.stage2.fit_start.to(self.rig.euler), self.rig.translation) \
+                    if self.stage2.fit_start is not None else None
             self.stage2.guard(self.model, self.cfg.train.stage2_guard)
             if self.from_positions and self.stage2.motion is not None:
                 st2 = self.stage2
@@ -271,6 +293,8 @@ class Trainer:
                 self._place_from_positions(OPTICAL_IN_BASE if measured is None else measured)
             placed = [n for n in self.rig.others if n not in self.from_positions and n not in self.unplaced]
             self._centres_after_stage_2(placed, self.cfg.train.stage2_keep)
+            if self.cfg.train.stage2_check and self.cfg.train.stage2_guard and start is not None:
+                self._check_stage_2(start)
             # Stage 2 never keeps its own translations: the least-squares translations it optimises
             # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the
             # rotations. (A stage-1 fine-tune's last check leaves its ego-motion to stage 2.)
