@@ -1,7 +1,7 @@
 """Stage 2's rotations against the truth: the raw fit (train.stage2_guard=false) and what the
 guard keeps of it, per camera and axis (rotation vector of the error, reference frame, deg).
 
-    .venv/bin/python scripts/stage2_map.py BAG CONFIG [--set KEY=VALUE ...]
+    .venv/bin/python scripts/stage2_map.py BAG CONFIG [--set KEY=VALUE ...] [--guarded-only]
 
 Runs stage 1 from the config's networks and stage 2, twice (guard off / on), from the bag's
 /tf_static start; needs the bag's ground_truth.yaml. Run against an older checkout with
@@ -33,6 +33,7 @@ def main() -> None:
     ap.add_argument('bag')
     ap.add_argument('config')
     ap.add_argument('--set', action='append', default=[])
+    ap.add_argument('--guarded-only', action='store_true', help='skip the raw fit (train.stage2_guard=false)')
     args = ap.parse_args()
     bag = Path(args.bag)
     cfg = load_config(args.config, args.set)
@@ -41,7 +42,7 @@ def main() -> None:
     names = [c.name for c in ing.cfg.cameras]
     others = [n for n in names if n != ing.cfg.reference_name]
     prior = choose_prior(ing, names, True)
-    for guard in (False, True):
+    for guard in (True,) if args.guarded_only else (False, True):
         train = replace(ing.cfg.train, stage2_guard=guard, skip_stages=['extrinsics', 'end_to_end', 'polish'])
         run = replace(ing.cfg, train=train)
         trainer = Trainer(run, names, ing.samples, prior=prior)

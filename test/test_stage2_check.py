@@ -1,6 +1,6 @@
 """Stage 2's corrections checked against the cameras' overlap (method/stage2_check.py), with the
 simulator's depth on a small stereo drive: a change that takes an exact start away from the truth is
-undone, one that takes a start to the truth is kept, and one that overshoots is cut back."""
+undone, one that takes a start nearer the truth is kept."""
 
 import math
 
@@ -20,20 +20,20 @@ def _moved(E: torch.Tensor, ref: int, pitch: float = 0.0, yaw: float = 0.0, roll
 
 
 @pytest.mark.parametrize(('start', 'fit', 'kept'), [
-    ((0.0, 0.0, 0.0), (0.6, 0.8, 0.4), 0.0),   # an exact start, a biased pose net: the change undone
-    ((0.6, 0.8, 0.4), (0.0, 0.0, 0.0), 1.0),   # a start 1.1 deg off brought to the truth: kept
-    ((0.8, 0.0, 0.8), (-0.8, 0.0, -0.8), 0.5),  # an overshoot: cut back to half
+    ((0.0, 0.0, 0.0), (0.6, 0.8, 0.4), 0.0),    # an exact start, a biased pose net: the change undone
+    ((0.6, 0.8, 0.4), (0.0, 0.0, 0.0), 1.0),    # a start 1.1 deg off brought to the truth: kept
+    ((0.2, 0.0, 0.2), (-0.6, 0.0, -0.6), 0.0),  # an overshoot to further off than the start: undone
+    ((0.8, 0.0, 0.8), (-0.3, 0.0, -0.3), 1.0),  # one that ends nearer: kept
 ])
-def test_the_overlap_keeps_the_share_of_stage_2s_change_that_brings_the_camera_to_the_truth(
+def test_the_overlap_keeps_stage_2s_change_only_where_it_fits_the_views_better_than_the_start(
         stereo_truth, start, fit, kept):
     truth = stereo_truth
     model, names = truth.trainer.model, truth.names
     ref, right = model.ref_index, names.index('right')
     E_true = torch.from_numpy(np.stack([truth.ground_truth.camera(n).T_cam_from_ref for n in names]))
-    E_fit = _moved(E_true, ref, *fit)
+    E_fit, E_start = _moved(E_true, ref, *fit), _moved(E_true, ref, *start)
     model.rig.set_extrinsics({n: E_fit[i].numpy() for i, n in enumerate(names)})
-    check = check_with_outputs(model, true_chunks(truth), _moved(E_true, ref, *start), ['right'])
+    check = check_with_outputs(model, true_chunks(truth), E_start, ['right'])
     assert check.kept == {'right': kept}, check.losses
-    err = extrinsics_error(model.rig.stacked().detach(), E_true)[right]
-    assert math.degrees(float(err[:3].norm())) < 0.01 and float(err[3:].norm()) < 1e-6
-    assert min(check.losses['right']) == check.losses['right'][int(kept * 4)]
+    err = extrinsics_error(model.rig.stacked().detach(), E_fit if kept else E_start)[right]
+    assert math.degrees(float(err[:3].norm())) < 1e-6 and float(err[3:].norm()) < 1e-9

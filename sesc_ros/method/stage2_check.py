@@ -2,11 +2,16 @@
 
 Stage 2 fits each camera's rotation to the pose net's ego-motion, and that ego-motion carries a bias
 no statistic of its own reveals: from an exact start on a straight stereo drive the MAP update
-still moved the right camera 1.05 deg (docs/benchmarks.md). Where cameras overlap, the same-time
-spatial term (depth from the frozen depth net, no ego-motion) is independent evidence. Each
-camera's change from the start (its rotation, and its centre where train.stage2_keep moved it) is
-scaled to the fraction of ``FRACTIONS`` at which the spatial term over samples spread along the
-drive is lowest, one camera at a time, the others at their fraction so far.
+still moved the right camera 1.28 deg (docs/benchmarks.md). Where cameras overlap, the same-time
+spatial term (depth from the frozen depth net, no ego-motion) is independent evidence. A camera
+keeps stage 2's change (its rotation, and its centre where train.stage2_keep moved it) only where
+that term over samples spread along the drive is lower at the change than at the start, one
+camera at a time, the others as decided so far.
+
+Only the two ends are tried: fractions in between (a quarter to three quarters of the change) made
+the ddad6 bench drive worse after stage 2 (1.21 -> 1.31 deg): its overlaps are small and the
+neighbours' own errors and the start's translations move the spatial term's minimum by about as
+much as the fraction can gain, while "did stage 2 make it worse?" is what the term answers well.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from .photometric_uncertainty import (
     spread_samples,
 )
 
-FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)  # of each camera's stage-2 change, tried
+FRACTIONS = (0.0, 1.0)  # of each camera's stage-2 change, tried: the start, the change
 SAMPLES = 16                              # spread along the drive
 
 

@@ -277,7 +277,9 @@ class Trainer:
             v['change_fit_kept_deg'] = {a: [fit, round(kept * f, 4)] for a, (fit, kept) in
                                         v['change_fit_kept_deg'].items()}
             if f < 1.0:
-                v['reason'] += f'; the overlap kept {f:.2f} of the change'
+                at = check.losses[n]
+                v['reason'] += (f'; the overlap kept {f:.2f} of the change (its spatial term {at[0]:.5f} at the '
+                                f'start against {at[-1]:.5f} at the fit)')
 
     def _advance(self) -> None:
         if self.stage.full_batch_motion:
