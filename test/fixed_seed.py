@@ -1,6 +1,6 @@
 """Fixed-seed losses of a few curriculum steps, stored before a refactor and compared after it.
 
-``python test/fixed_seed.py --write`` records the current code's values into
+``python test/fixed_seed.py --write [tiny | sample_bag]`` records the current code's values (of both runs, or one) into
 test/data/fixed_seed_reference.json; test_fixed_seed.py compares against them. Two runs: a tiny
 3-camera model on random textures through all four stages, and the demo's 6-camera config on the
 sample bag from the shipped networks.
@@ -66,8 +66,15 @@ def all_runs() -> dict:
 
 
 if __name__ == '__main__':
-    if '--write' in sys.argv:
-        REFERENCE.write_text(json.dumps(all_runs(), indent=1))
+    if '--write' in sys.argv:  # --write [tiny | sample_bag]: one run re-recorded, the other kept
+        only = sys.argv[sys.argv.index('--write') + 1:]
+        if only:
+            torch.set_num_threads(1)
+            runs = json.loads(REFERENCE.read_text())
+            runs.update({k: {'tiny': tiny_run, 'sample_bag': sample_bag_run}[k]() for k in only})
+        else:
+            runs = all_runs()
+        REFERENCE.write_text(json.dumps(runs, indent=1))
         print(f'wrote {REFERENCE}')
     else:
         print(json.dumps(all_runs(), indent=1))
