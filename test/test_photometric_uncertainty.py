@@ -8,11 +8,21 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import true_chunks
+from conftest import dummy_sample, true_chunks
 
 from sesc_ros.method.convergence import convergence_verdict
-from sesc_ros.method.photometric_uncertainty import CHUNK, extrinsics_error, perturb, uncertainty_from_outputs
+from sesc_ros.method.model import Forward, SescModel
+from sesc_ros.method.photometric_uncertainty import (
+    CHUNK,
+    FrozenObjective,
+    curvature,
+    extrinsics_error,
+    perturb,
+    uncertainty_from_outputs,
+)
+from sesc_ros.method.rig import LearnableRig
 from sesc_ros.method.snapshot import Quality
+from sesc_ros.sample import collate
 
 
 def test_perturb_and_extrinsics_error_are_inverse():
@@ -75,3 +85,26 @@ def test_converged_only_when_every_final_sigma_is_within_its_bound():
     q.final_uncertainty['right']['position_std_m']['z'] = 0.25
     ok, reason = convergence_verdict(q, 100, True, 'polish', 1.0, {'left', 'right'}, (1.0, 0.1))
     assert not ok and reason.startswith('uncertain:') and 'right z (z 0.25 m)' in reason, reason
+
+
+def test_curvature_from_each_cameras_own_part_equals_the_whole_objectives(tiny_config):
+    # a chain of four cameras, so that a camera's columns leave out the shares it does not enter
+    names = ['a', 'b', 'c', 'd']
+    chain = {'a': ['b'], 'b': ['a', 'c'], 'c': ['b', 'd'], 'd': ['c']}
+    cfg = tiny_config([{'name': n, 'neighbors': chain[n]} for n in names])
+    prior = {n: np.eye(4) for n in names}
+    for i, n in enumerate(names):
+        prior[n][0, 3] = -0.3 * i  # cameras 0.3 m apart along x
+    rig = LearnableRig(names, 'a', prior=prior)
+    model = SescModel(cfg, rig).eval()
+    batch = collate([dummy_sample(4, seed=s) for s in range(2)], torch.device('cpu'))
+    g = torch.Generator().manual_seed(0)
+    depth = 5.0 + 5.0 * torch.rand(8, 1, 64, 64, generator=g)
+    poses = torch.eye(4).repeat(2, 4, 2, 1, 1)
+    poses[..., 2, 3] = torch.tensor([0.5, -0.5])  # t-1 / t+1, half a metre along the optical axis
+    objective = FrozenObjective(model, [(batch, Forward([depth], poses))], 0, 1, True)
+    H = curvature(objective)
+    full = curvature(objective, by_camera=False)
+    assert H.abs().max() > 0
+    # float32 rounding over a 0.1-deg secant: about 1e-4 of the largest entry
+    assert torch.allclose(H, full, rtol=1e-3, atol=1e-3 * float(full.abs().max())), (H - full).abs().max()

@@ -193,21 +193,22 @@ class SescModel(nn.Module):
                              [rows(out.poses[:, :, 0].float()), rows(out.poses[:, :, 1].float())], mask, N)
 
     def _spatial(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor,
-                 frames: tuple[int, ...] = (0, -1, 1)) -> Tensor:
-        """Spatial / spatio-temporal term: every camera against its neighbours at t-1, t, t+1 (of
-        ``frames``: 0 alone is the purely spatial term), one batch."""
+                 frames: tuple[int, ...] = (0, -1, 1), targets: frozenset[int] | None = None) -> Tensor:
+        """Spatial / spatio-temporal term: every camera (of ``targets``, default all) against its
+        neighbours at t-1, t, t+1 (of ``frames``: 0 alone is the purely spatial term), one batch."""
         tc = self.cfg.train
         B, N, _, _, H, W = imgs.shape
-        pairs = [(c, n, k) for c in range(N) for n in self.neighbors[c] for k in frames]
+        neighbors = [ns if targets is None or c in targets else [] for c, ns in enumerate(self.neighbors)]
+        pairs = [(c, n, k) for c in range(N) for n in neighbors[c] for k in frames]
         if not pairs:
             return imgs.new_zeros(())
         dev = imgs.device
         when = {0: 0, -1: 1, 1: 2}  # source frame -> its index in P below
         c_idx, n_idx = (torch.tensor(v, device=dev) for v in list(zip(*pairs, strict=True))[:2])
         k_idx = torch.tensor([when[k] for _, _, k in pairs], device=dev)
-        rank = {c: r for r, c in enumerate(c for c in range(N) if self.neighbors[c])}
-        n_slots = max(len(nb) for nb in self.neighbors) * 3
-        slots = torch.tensor([rank[c] * n_slots + 3 * self.neighbors[c].index(n) + when[k] for c, n, k in pairs],
+        rank = {c: r for r, c in enumerate(c for c in range(N) if neighbors[c])}
+        n_slots = max(len(nb) for nb in neighbors) * 3
+        slots = torch.tensor([rank[c] * n_slots + 3 * neighbors[c].index(n) + when[k] for c, n, k in pairs],
                              device=dev)
         E_st = (E[..., n_idx, :, :] @ invert_transform(E[..., c_idx, :, :])).float()  # (P | B P, 4, 4)
         if frames == (0,):  # same-time pairs only: the rig's transforms alone, no ego-motion
@@ -241,7 +242,7 @@ class SescModel(nn.Module):
         return spatial
 
     def _spatial_hires(self, batch: Batch, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor,
-                       f: int, frames: tuple[int, ...]) -> Tensor:
+                       f: int, frames: tuple[int, ...], targets: frozenset[int] | None = None) -> Tensor:
         """The spatial term at ``f`` x the training resolution: ``batch.hires``, the finest depth (and
         the masks) resized to it, the intrinsics scaled to match, the ego-motion as it is."""
         if batch.hires is None or batch.hires.shape[-1] != f * batch.images.shape[-1]:
@@ -252,15 +253,19 @@ class SescModel(nn.Module):
         depth = F.interpolate(out.depth[0], (H, W), mode='bilinear', align_corners=False)
         masks_h = None if masks is None else F.interpolate(masks.flatten(0, 1), (H, W), mode='nearest').reshape(
             *masks.shape[:2], 1, H, W)
-        return self._spatial(batch.hires, Forward([depth], out.poses), _scale_K(K, 1.0 / f), masks_h, E, frames)
+        return self._spatial(batch.hires, Forward([depth], out.poses), _scale_K(K, 1.0 / f), masks_h, E, frames,
+                             targets)
 
     def losses(self, batch: Batch, out: Forward, terms: frozenset[str], temporal_scales: int = 0,
-               spatial_frames: int = 0, resolution: int = 1, extrinsics: Tensor | None = None) -> dict[str, Tensor]:
+               spatial_frames: int = 0, resolution: int = 1, extrinsics: Tensor | None = None,
+               spatial_targets: frozenset[int] | None = None) -> dict[str, Tensor]:
         """The loss ``terms`` of one batch; ``temporal_scales`` > 0 keeps the temporal term to that
         many of the finest decoder scales (the coarse ones shape the depth decoder, not the poses);
         ``spatial_frames`` 1 keeps the spatial term to same-time pairs (no ego-motion needed);
         ``resolution`` > 1 computes the spatial term on ``batch.hires`` with the depth resized to it;
-        ``extrinsics`` (N | B N, 4, 4) replaces the rig's (photometric_uncertainty's changed rigs)."""
+        ``extrinsics`` (N | B N, 4, 4) replaces the rig's (photometric_uncertainty's changed rigs);
+        ``spatial_targets`` keeps the spatial term to those target cameras' shares (the term is
+        their sum; photometric_uncertainty's curvature needs only the shares a camera enters)."""
         tc = self.cfg.train
         B, N = batch.size
         result: dict[str, Tensor] = {}
@@ -293,9 +298,9 @@ class SescModel(nn.Module):
             with record_function('loss.spatial'):
                 frames = (0,) if spatial_frames == 1 else (0, -1, 1)
                 if resolution > 1:
-                    spatial = self._spatial_hires(batch, out, K, masks, E, resolution, frames)
+                    spatial = self._spatial_hires(batch, out, K, masks, E, resolution, frames, spatial_targets)
                 else:
-                    spatial = self._spatial(imgs, out, K, masks, E, frames)
+                    spatial = self._spatial(imgs, out, K, masks, E, frames, spatial_targets)
         smooth = imgs.new_zeros(())
         for s, d in enumerate(out.depth):
             if 'smooth' in terms:

@@ -149,16 +149,22 @@ class FrozenObjective:
         self.n = self.E.shape[0] - 1
         self.p = 6 * self.n + int(depth_scale)
 
-    def _loss(self, batch: Batch, out: Forward, theta: Tensor) -> Tensor:
-        """The objective of one chunk at ``theta`` (p,) or one per sample (B, p)."""
+    def _loss(self, batch: Batch, out: Forward, theta: Tensor, camera: int | None = None) -> Tensor:
+        """The objective of one chunk at ``theta`` (p,) or one per sample (B, p); with ``camera``
+        (an index of the rig's names) only the part that camera's extrinsics enter (the spatial
+        shares of the target cameras it is in a pair with; the temporal term has no extrinsics)."""
         E = perturb(self.E, theta[..., :6 * self.n].reshape(*theta.shape[:-1], self.n, 6), self.model.ref_index)
         terms = frozenset({'spatial'})
         if self.depth_scale:
             B, N = batch.size
             factor = theta[..., 6 * self.n].exp().expand(B).repeat_interleave(N).float()  # rows sample-major
             out = Forward([out.depth[0] * factor[:, None, None, None]], out.poses)
-            terms = terms | {'temporal'}
-        t = self.model.losses(batch, out, terms, 1, self.frames, self.resolution, extrinsics=E)
+            terms = terms | ({'temporal'} if camera is None else set())
+        targets = None
+        if camera is not None:
+            targets = frozenset({camera} | {c for c, ns in enumerate(self.model.neighbors) if camera in ns})
+        t = self.model.losses(batch, out, terms, 1, self.frames, self.resolution, extrinsics=E,
+                              spatial_targets=targets)
         return sum(t[k].double() for k in sorted(terms))
 
     def per_sample_gradients(self) -> Tensor:
@@ -179,25 +185,34 @@ class FrozenObjective:
                 total, count = total + B * float(self._loss(batch, out, theta)), count + B
         return total / count
 
-    def gradient(self, theta: Tensor) -> Tensor:
+    def gradient(self, theta: Tensor, camera: int | None = None) -> Tensor:
+        """The mean gradient at ``theta``; with ``camera``, of the part that camera enters (``_loss``):
+        the same change with any change of that camera's extrinsics alone, for less work."""
         total, count = torch.zeros_like(theta), 0
         for batch, out in self.chunks:
             at = theta.clone().requires_grad_(True)
-            (g,) = torch.autograd.grad(self._loss(batch, out, at), at)
+            (g,) = torch.autograd.grad(self._loss(batch, out, at, camera), at)
             B = batch.size[0]
             total, count = total + B * g, count + B
         return total / count
 
 
-def curvature(objective: FrozenObjective, rot_step: float = ROT_STEP_RAD, pos_step: float = POS_STEP_M) -> Tensor:
-    """(p, p) symmetric central-difference Jacobian of the gradient."""
+def curvature(objective: FrozenObjective, rot_step: float = ROT_STEP_RAD, pos_step: float = POS_STEP_M,
+              by_camera: bool = True) -> Tensor:
+    """(p, p) symmetric central-difference Jacobian of the gradient. A camera's columns need only
+    the part of the objective that camera enters (on a ring of six, half the spatial term and no
+    temporal term): the gradient of the rest does not change with it. ``by_camera`` False takes
+    every column from the whole objective (the definition, for the tests)."""
     steps = [rot_step] * 3 + [pos_step] * 3
     steps = steps * objective.n + ([SCALE_STEP] if objective.depth_scale else [])
+    ref = objective.model.ref_index
     cols = []
     for k, h in enumerate(steps):
         d = torch.zeros(objective.p, dtype=torch.float64, device=objective.E.device)
         d[k] = h
-        cols.append((objective.gradient(d) - objective.gradient(-d)) / (2 * h))
+        j = k // 6
+        camera = (j if j < ref else j + 1) if by_camera and j < objective.n else None  # the scale enters all
+        cols.append((objective.gradient(d, camera) - objective.gradient(-d, camera)) / (2 * h))
     H = torch.stack(cols, 1)
     return 0.5 * (H + H.T)
 
