@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from sesc_ros.calibrate import ingest_bag
-from sesc_ros.config import load_config
+from sesc_ros.config import TrainConfig, load_config
 from sesc_ros.method.photometric_uncertainty import (
     POSITION_AXES,
     ROTATION_AXES,
@@ -128,8 +128,9 @@ def main() -> None:
     ap.add_argument('--json', type=Path)
     ap.add_argument('--from-json', type=Path, help='summarise and plot the runs of an earlier --json')
     ap.add_argument('--plot', type=Path)
-    ap.add_argument('--count', type=int, default=32, help='samples behind the gradients')
-    ap.add_argument('--curvature-count', type=int, default=8, help='samples behind the curvature')
+    ap.add_argument('--count', type=int, default=TrainConfig.uncertainty_samples, help='samples behind the gradients')
+    ap.add_argument('--curvature-count', type=int, default=TrainConfig.uncertainty_curvature_samples,
+                    help='samples behind the curvature')
     ap.add_argument('--rot-step-deg', type=float, default=0.1)
     ap.add_argument('--pos-step-m', type=float, default=0.01)
     ap.add_argument('--threads', type=int, default=0, help='torch threads (0: every core)')

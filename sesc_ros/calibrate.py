@@ -243,6 +243,8 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
                            else 'start (cameras.<name>.position, facing)' if trainer.from_positions
                            else 'start (zero / backward init)'), file=sys.stderr)
     bar = progress_bar(progress, total=total, initial=trainer.global_step, desc='calibrate', unit='step')
+    if progress:
+        trainer.notify = lambda message: tqdm.write(message, file=sys.stderr)
     t0 = time.perf_counter()
     interrupted, diverged = False, ''
     current = trainer.snapshot().stage_index
@@ -295,6 +297,7 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
                  'bag_health': stats_of[0][1] if len(bags) == 1 else [d[1] for d in stats_of],
                  'ingest_seconds': round(sum(d[2] for d in stats_of), 2),
                  'train_seconds': round(time.perf_counter() - t0, 1), 'steps': snap.global_step,
+                 'uncertainty_seconds': trainer.uncertainty_seconds,
                  'stages': trainer.stage_ends, 'threads': torch.get_num_threads(),
                  'bad_steps': trainer.guard.faults.as_dict(), 'world_size': dist.world_size,
                  'translation_start': trainer.translation_starts()}

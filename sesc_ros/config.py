@@ -95,6 +95,9 @@ class StageConfig:
                                            # velocity's metric scale); '' = the table's
 
 
+STAGE2_KEEP_RULES = ('position', 'common', 'translation')  # train.stage2_keep (method/stage2_centres.py)
+
+
 @dataclass
 class TrainConfig:
     batch_size: int = 1                    # rig samples (each holds every camera) per step
@@ -139,7 +142,7 @@ class TrainConfig:
     finetune_max_steps: int = 900          # ... up to this many stage-1 steps in all
     uncertainty_samples: int = 32          # at the curriculum's end: each camera's per-axis standard deviation from
                                            # the photometric objective's gradients over this many samples (0: off)
-    uncertainty_curvature_samples: int = 8  # ... and its curvature over this many (2 x 6 (N-1) evaluations each)
+    uncertainty_curvature_samples: int = 16  # ... and its curvature over this many (2 x (6 (N-1) + 1) evaluations)
     determined_std_deg: float = 1.0        # "converged" needs every camera's final rotation std below this per axis
     determined_std_m: float = 0.1          # ... and its position std below this per axis
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
@@ -217,8 +220,9 @@ class Config:
             raise ConfigError(f'node.input_qos: sensor_data or reliable, got {self.node.input_qos!r}')
         if self.node.after_convergence not in ('refine', 'idle'):
             raise ConfigError(f'node.after_convergence: refine or idle, got {self.node.after_convergence!r}')
-        if self.train.stage2_keep not in ('position', 'common', 'translation'):
-            raise ConfigError(f'train.stage2_keep: position, common or translation, got {self.train.stage2_keep!r}')
+        if self.train.stage2_keep not in STAGE2_KEEP_RULES:
+            raise ConfigError(f'train.stage2_keep: one of {", ".join(STAGE2_KEEP_RULES)}, '
+                              f'got {self.train.stage2_keep!r}')
         if self.ingest.buffer_policy not in ('informative', 'fifo'):
             raise ConfigError(f'ingest.buffer_policy: informative or fifo, got {self.ingest.buffer_policy!r}')
         if self.node.publish_rate_hz <= 0:

@@ -43,6 +43,7 @@ def test_two_drives_give_a_shared_rig_and_one_residual_each(drives, tmp_path, ca
     assert reference == 'left' and set(E) == {'left', 'right'}
     report = json.loads((out / 'report.json').read_text())
     assert 'mean_translation_m' in report['errors_vs_ground_truth']
+    assert report['data_used']['uncertainty_seconds'] > 0  # what the final uncertainty cost, for the user
     for name in ('overlay_before.png', 'overlay_after.png'):  # one stereo pair: one row, 2x the training size
         assert cv2.imread(str(out / name)).shape == (128, 128, 3)
     printed = capsys.readouterr().out

@@ -244,7 +244,7 @@ def _axis_dict(values: np.ndarray, axes: tuple[str, ...], cap: float) -> dict[st
 
 def photometric_uncertainty(model: SescModel, samples: Sequence[Sample], device: torch.device,
                             spatial_frames: int = 0, resolution: int = 1, count: int = 32,
-                            curvature_count: int = 8, min_speed: float = 1.0, rot_step: float = ROT_STEP_RAD,
+                            curvature_count: int = 16, min_speed: float = 1.0, rot_step: float = ROT_STEP_RAD,
                             pos_step: float = POS_STEP_M, depth_scale: bool = True) -> PhotometricUncertainty | None:
     """The final estimate's per-camera, per-axis uncertainty (see the module's docstring) under the
     networks' frozen outputs; None for a rig without overlapping cameras (no spatial term) or

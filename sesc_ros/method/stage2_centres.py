@@ -23,9 +23,10 @@ from __future__ import annotations
 
 from torch import Tensor
 
+from ..config import STAGE2_KEEP_RULES
 from .geometry import axis_angle_to_matrix, matrix_to_axis_angle
 
-RULES = ('position', 'common', 'translation')
+RULES = STAGE2_KEEP_RULES
 
 
 def translations_after_rotation(R_start: Tensor, R_new: Tensor, t: Tensor, rule: str,

@@ -95,6 +95,9 @@ class Trainer:
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
         self.final_uncertainty: dict[str, dict] = {}  # the end's per-camera 1-sigma (photometric_uncertainty)
+        self.uncertainty_seconds = 0.0  # what computing it took
+        # told of work between steps that takes a while (the final uncertainty), for a progress display
+        self.notify: Callable[[str], None] | None = None
         self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
         self.finetune_gains: list[float] = []  # the pose net's yaw gain after each stage-1 fine-tune block
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
@@ -319,9 +322,14 @@ class Trainer:
         if tc.uncertainty_samples <= 0 or not tc.use_extrinsics:
             return {}
         last = self.stages[-1].settings
+        if self.notify is not None:
+            self.notify(f'the final estimate\'s uncertainty: gradients of {tc.uncertainty_samples} samples, curvature '
+                        f'of {tc.uncertainty_curvature_samples} (train.uncertainty_samples=0 leaves it out)')
+        t0 = time.perf_counter()
         u = photometric_uncertainty(self.model, self.source, self.device, last.spatial_frames, last.resolution,
                                     tc.uncertainty_samples, tc.uncertainty_curvature_samples,
                                     self.cfg.ingest.min_speed)
+        self.uncertainty_seconds = round(time.perf_counter() - t0, 1)
         return u.as_dict() if u is not None else {}
 
     # ---- one step -------------------------------------------------------------------------------
