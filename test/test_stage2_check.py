@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import true_chunks
+from conftest import dummy_sample, true_chunks
 
-from sesc_ros.method.photometric_uncertainty import extrinsics_error, perturb
+from sesc_ros.ingest.sample_buffer import SampleBuffer
+from sesc_ros.method.photometric_uncertainty import extrinsics_error, perturb, spread_samples
 from sesc_ros.method.stage2_check import check_with_outputs
 
 
@@ -37,3 +38,12 @@ def test_the_overlap_keeps_stage_2s_change_only_where_it_fits_the_views_better_t
     assert check.kept == {'right': kept}, check.losses
     err = extrinsics_error(model.rig.stacked().detach(), E_fit if kept else E_start)[right]
     assert math.degrees(float(err[:3].norm())) < 1e-6 and float(err[3:].norm()) < 1e-9
+
+
+def test_the_samples_spread_along_a_live_buffer_are_read_by_index():
+    # the node's SampleBuffer wraps its index (it never raises IndexError): iterating it never ends
+    buffer = SampleBuffer(max_bytes=1 << 30)
+    for i in range(10):
+        buffer.append(dummy_sample(2, seed=i))
+    picked = spread_samples(buffer, 4, min_speed=1.0)
+    assert len(picked) == 4

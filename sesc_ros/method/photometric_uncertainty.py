@@ -104,7 +104,8 @@ def extrinsics_error(E_est: Tensor, E_true: Tensor) -> Tensor:
 def spread_samples(samples: Sequence[Sample], count: int, min_speed: float) -> list[Sample]:
     """``count`` moving samples evenly spread along the drive (neighbours share frames, so spread
     ones are nearer to independent)."""
-    moving = [s for s in samples if abs(s.speed) >= min_speed] or list(samples)
+    every = [samples[i] for i in range(len(samples))]  # by index: the live node's buffer wraps, never ends
+    moving = [s for s in every if abs(s.speed) >= min_speed] or every
     idx = np.unique(np.linspace(0, len(moving) - 1, min(count, len(moving))).round().astype(int))
     return [moving[int(i)] for i in idx]
 
@@ -191,7 +192,9 @@ class FrozenObjective:
         total, count = torch.zeros_like(theta), 0
         for batch, out in self.chunks:
             at = theta.clone().requires_grad_(True)
-            (g,) = torch.autograd.grad(self._loss(batch, out, at, camera), at)
+            loss = self._loss(batch, out, at, camera)
+            # a camera in no spatial pair enters nothing: its part is a constant zero
+            (g,) = torch.autograd.grad(loss, at) if loss.requires_grad else (torch.zeros_like(at),)
             B = batch.size[0]
             total, count = total + B * g, count + B
         return total / count
