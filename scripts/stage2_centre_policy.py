@@ -16,9 +16,9 @@ import argparse
 import numpy as np
 import torch
 
-from sesc_ros.config import load_config
+from sesc_ros.config import STAGE2_KEEP_RULES, load_config
 from sesc_ros.method.geometry import euler_to_matrix
-from sesc_ros.method.stage2_centres import RULES, translations_after_rotation
+from sesc_ros.method.stage2_centres import translations_after_rotation
 from sesc_ros.outputs.groundtruth import read_ground_truth
 
 
@@ -41,7 +41,7 @@ def main() -> None:
         R_new = euler_to_matrix(state['model']['rig.euler'].double())
         R_start = euler_to_matrix(state['fit_start'].double())
         t = state['model']['rig.translation'].double()
-        rules = {rule: translations_after_rotation(R_start, R_new, t, rule) for rule in RULES}
+        rules = {rule: translations_after_rotation(R_start, R_new, t, rule) for rule in STAGE2_KEEP_RULES}
         gt_all = read_ground_truth(gt_path).extrinsics()
         gt = {n: gt_all[n] for n in others}
         print(ckpt)

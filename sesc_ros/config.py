@@ -147,8 +147,9 @@ class TrainConfig:
     determined_std_m: float = 0.1          # ... and its position std below this per axis
     stage2_guard: bool = True              # stage 2 keeps the starting rotations when the pose net's ego-motion
                                            # cannot determine them (see method/rotation_stage.py)
-    stage2_check: bool = True              # the overlap's same-time spatial term scales back stage 2's change of a
-                                           # camera with a prior where it asks for less (method/stage2_check.py)
+    stage2_check: bool = True              # a camera with a prior goes back to its start where the overlap's
+                                           # same-time spatial term is lower there than at stage 2's change
+                                           # (method/stage2_check.py)
     stage2_keep: str = 'common'            # where stage 2's new rotations leave a prior's camera centres (it
                                            # trains rotations alone): position (where the start put them) |
                                            # common (turned together by the cameras' mean correction, the

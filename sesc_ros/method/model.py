@@ -118,6 +118,11 @@ class SescModel(nn.Module):
             torch.from_numpy(m) if m is not None else torch.ones(cfg.model.height, cfg.model.width)
             for m in masks])[:, None], persistent=False)
 
+    def overlapping(self) -> set[str]:
+        """Cameras in at least one spatial pair (as target or as source)."""
+        names = self.rig.names
+        return {names[c] for c, ns in enumerate(self.neighbors) if ns} | {names[n] for ns in self.neighbors for n in ns}
+
     def init_pose_bias(self, scale: float = 0.05) -> None:
         """Start each camera's pose bias at its expected direction of travel for forward driving:
         the reference camera's optical axis (assumed to point forward) seen through the current

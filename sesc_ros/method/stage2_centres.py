@@ -26,8 +26,6 @@ from torch import Tensor
 from ..config import STAGE2_KEEP_RULES
 from .geometry import axis_angle_to_matrix, matrix_to_axis_angle
 
-RULES = STAGE2_KEEP_RULES
-
 
 def translations_after_rotation(R_start: Tensor, R_new: Tensor, t: Tensor, rule: str,
                                 fitted: list[int] | None = None) -> Tensor:
@@ -44,5 +42,5 @@ def translations_after_rotation(R_start: Tensor, R_new: Tensor, t: Tensor, rule:
             swing = axis_angle_to_matrix(d.mean(0) * t.shape[0] / (t.shape[0] + 1))
             centre = swing.transpose(-1, -2) @ centre
     elif rule != 'position':
-        raise ValueError(f'train.stage2_keep: {rule!r} is not one of {RULES}')
+        raise ValueError(f'train.stage2_keep: {rule!r} is not one of {STAGE2_KEEP_RULES}')
     return -(R_new @ centre)[..., 0]

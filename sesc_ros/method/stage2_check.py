@@ -35,31 +35,25 @@ from .photometric_uncertainty import (
 )
 
 FRACTIONS = (0.0, 1.0)  # of each camera's stage-2 change, tried: the start, the change
-SAMPLES = 16                              # spread along the drive
+SAMPLES = 16            # spread along the drive
 
 
 @dataclass
 class CorrectionCheck:
-    """What the spatial term kept of stage 2's change, per camera it checked."""
+    """Whether the spatial term kept stage 2's change, per camera it checked."""
 
-    kept: dict[str, float]                # camera -> fraction of the change kept (one of FRACTIONS)
+    kept: dict[str, float]                # camera -> fraction of the change kept: 1 (the change) or 0 (the start)
     losses: dict[str, list[float]]        # camera -> the spatial term at each of FRACTIONS
-
-
-def overlapping(model: SescModel) -> set[str]:
-    """Cameras in at least one spatial pair."""
-    names = model.rig.names
-    return {names[c] for c, ns in enumerate(model.neighbors) if ns} | {names[n] for ns in model.neighbors for n in ns}
 
 
 def check_corrections(model: SescModel, samples: Sequence[Sample], device: torch.device, start: Tensor,
                       cameras: Sequence[str], count: int = SAMPLES, min_speed: float = 1.0,
                       combine: Callable[[float], float] | None = None) -> CorrectionCheck | None:
-    """Scale back each of ``cameras``' changes from ``start`` (N, 4, 4, ``T_{cam <- ref}`` in the
-    order of the rig's names) to the model's rig where the overlap's spatial term asks for less of
-    it; sets the rig. None when none of ``cameras`` overlaps another camera or there are no samples.
+    """Return each of ``cameras`` from the model's rig to ``start`` (N, 4, 4, ``T_{cam <- ref}`` in
+    the order of the rig's names) where the overlap's spatial term is lower there; sets the rig.
+    None when none of ``cameras`` overlaps another camera or there are no samples.
     ``combine`` (a torchrun job: the sum over ranks) joins every rank's value, so that all choose alike."""
-    cams = [n for n in cameras if n in overlapping(model) and n != model.rig.reference]
+    cams = [n for n in cameras if n in model.overlapping() and n != model.rig.reference]
     if not cams or not samples:
         return None
     with evaluating(model):

@@ -34,7 +34,7 @@ from .rig_layout import OPTICAL_IN_BASE, configured_positions, reference_orienta
 from .rotation_stage import MIN_ODOMETRY_TURN_DEG, RotationStage
 from .snapshot import Quality, Snapshot
 from .stage2_centres import translations_after_rotation
-from .stage2_check import FRACTIONS, check_corrections, overlapping
+from .stage2_check import FRACTIONS, check_corrections
 from .step_guard import StepGuard
 
 MAX_LOG_ROWS = 20_000
@@ -103,7 +103,7 @@ class Trainer:
         # one row per step (stage, step, losses, extrinsics) for plots; bounded for the live node
         self.log: collections.deque[dict] = collections.deque(maxlen=MAX_LOG_ROWS)
         self._lock = threading.Lock()
-        self._overlapping = overlapping(self.model)  # cameras in a spatial pair: their rotation is constrained by it
+        self._overlapping = self.model.overlapping()  # cameras in a spatial pair: their rotation is constrained by it
         self._snapshot = self._make_snapshot({}, 0.0)
         if cfg.train.init_checkpoint:
             self.load_networks(resolve_data_path(cfg.train.init_checkpoint))
@@ -264,8 +264,8 @@ class Trainer:
             rig.translation[rows] = t
 
     def _check_stage_2(self, start: torch.Tensor) -> None:
-        """The overlap's spatial term scales back each prior camera's stage-2 change where it asks
-        for less of it (stage2_check.py); the verdict records what it kept."""
+        """Each prior camera goes back to its start where the overlap's spatial term is lower there
+        than at stage 2's change (stage2_check.py); the verdict records which it kept."""
         st2 = self.stage2
         cams = [n for n in st2.prior_sigma_deg if not st2.verdict.get(n, {}).get('kept_start')]
         check = check_corrections(self.model, self.source, self.device, start, cams,
@@ -281,8 +281,8 @@ class Trainer:
                                         v['change_fit_kept_deg'].items()}
             if f < 1.0:
                 at = check.losses[n]
-                v['reason'] += (f'; the overlap kept {f:.2f} of the change (its spatial term {at[0]:.5f} at the '
-                                f'start against {at[-1]:.5f} at the fit)')
+                v['reason'] += (f'; start kept: the overlap\'s spatial term is lower there ({at[0]:.5f} '
+                                f'against {at[-1]:.5f} at the fit)')
 
     def _advance(self) -> None:
         if self.stage.full_batch_motion:
