@@ -50,8 +50,8 @@ def bench_step(bag: str, cfg: Config, steps: int = 25, profile: bool = False) ->
         # an explicit length: a stage that is off by default (polish) is built, a fine-tune not extended
         stages = {**ing.cfg.train.stages, stage: replace(given, steps=given.steps or 1)}
         run_cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage],
-                                                 checkpoint_every=0, stage2_guard=False, stage2_check=False, stages=stages,
-                                                 uncertainty_samples=0))  # the curriculum's end is not a step
+                                                 checkpoint_every=0, stage2_guard=False, stage2_check=False,
+                                                 stages=stages, uncertainty_samples=0))  # no stage-end work
         trainer = Trainer(run_cfg, names, ing.samples, prior=ing.cams.prior_extrinsics())
         extra = steps if profile else 0
         trainer.stages[0] = replace(trainer.stages[0],
