@@ -325,3 +325,55 @@ def test_the_spatial_term_at_twice_the_resolution_is_the_same_term_on_resized_in
     with pytest.raises(MethodError, match='ingested'):
         model.losses(collate(samples, torch.device('cpu')), Forward([depth], None), frozenset({'spatial'}),
                      spatial_frames=1, resolution=2)
+
+
+def _yawed(deg: float, x: float) -> torch.Tensor:
+    a = np.radians(deg)
+    T = torch.eye(4, dtype=torch.float64)
+    T[0, 0], T[0, 2], T[2, 0], T[2, 2] = np.cos(a), np.sin(a), -np.sin(a), np.cos(a)
+    T[0, 3] = x
+    return T
+
+
+def test_the_spatial_term_over_the_overlap_columns_is_the_term_over_every_column(monkeypatch):
+    """A neighbour 50-60 deg away sees a band at the target's edge, a narrow-angle one a band in its
+    middle: warping and comparing only those columns (plus SSIM's window) gives the same loss and
+    the same gradients as the whole width."""
+    import pytest
+
+    from sesc_ros.method.losses import view_synthesis
+    from sesc_ros.method.losses.view_synthesis import overlap_columns, spatial_loss
+
+    gen = torch.Generator().manual_seed(5)
+    B, H, W = 2, 40, 96
+    K = torch.tensor([[60.0, 0, 47.5], [0, 60.0, 19.5], [0, 0, 1]])
+    K_tele = torch.tensor([[300.0, 0, 47.5], [0, 300.0, 19.5], [0, 0, 1]])  # sees the middle fifth
+    # target camera 0: a left and a right neighbour at t and t+1, and a narrow-angle camera at t
+    yaws, shifts = [55.0, -50.0, 55.0, -50.0, 0.0], [-0.4, 0.4, -0.35, 0.45, 0.1]
+    P = len(yaws)
+    T = torch.stack([_yawed(y, x) for y, x in zip(yaws, shifts, strict=True)]).float()
+    transforms = T.repeat_interleave(B, 0).requires_grad_()
+    target = torch.rand(B, 3, H, W, generator=gen)
+    sources = torch.rand(P * B, 3, H, W, generator=gen)
+    depth = (3.0 + 6.0 * torch.rand(P * B, 1, H, W, generator=gen)).requires_grad_()
+    K_t = K.expand(P * B, 3, 3)
+    K_s = torch.stack([K] * 4 + [K_tele]).repeat_interleave(B, 0)
+    masks = (torch.rand(P * B, 1, H, W, generator=gen) > 0.1).float()
+    slots = torch.arange(P)
+    cols = overlap_columns(depth.detach(), K_t, K_s, transforms.detach(), (H, W))
+    assert cols is not None and cols.shape[1] <= W // 2  # the band path runs
+    assert cols[-1, 0] > 0 and cols[-1, -1] < W - 1  # the narrow-angle pair's band lies inside the image
+
+    def term():
+        loss = spatial_loss(target, sources, depth, K_t, K_s, transforms, slots, P, source_masks=masks)
+        grads = torch.autograd.grad(loss, (transforms, depth))
+        return loss, grads
+
+    band_loss, (band_dT, band_dD) = term()
+    monkeypatch.setattr(view_synthesis, 'BAND_MAX_SHARE', 0.0)  # every band is "most of the image"
+    full_loss, (full_dT, full_dD) = term()
+    assert band_loss.item() == pytest.approx(full_loss.item(), rel=1e-6)
+    assert full_loss.item() > 0.05
+    assert torch.allclose(band_dT, full_dT, rtol=1e-4, atol=1e-5 * full_dT.abs().max().item())
+    assert torch.allclose(band_dD, full_dD, rtol=1e-4, atol=1e-5 * full_dD.abs().max().item())
+    assert full_dT.abs().max() > 0

@@ -140,16 +140,14 @@ def project(points: Tensor, K: Tensor, eps: float = 1e-6) -> tuple[Tensor, Tenso
     return uv, in_front
 
 
-def warp(source: Tensor, depth_target: Tensor, K_target: Tensor, K_source: Tensor,
-         T_source_target: Tensor, row0: int = 0) -> tuple[Tensor, Tensor]:
-    """Synthesize the target view from ``source`` using target depth and ``T_{source <- target}``.
-
-    Returns the warped image (B, C, H, W) and a validity mask (B, 1, H, W): the point lies in
-    front of the source camera and projects inside the source image. ``depth_target`` may be the
-    band of target rows from ``row0`` on (a loss that ignores the other rows need not warp them).
-    """
+def warp_grid(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
+              source_hw: tuple[int, int], row0: int = 0) -> tuple[Tensor, Tensor]:
+    """Where each target pixel lands in the source view: ``grid_sample``'s (B, H, W, 2) grid (2.0,
+    outside, where invalid) and the validity mask (B, 1, H, W): the point lies in front of the
+    source camera and projects inside its (Hs, Ws) image. ``depth_target`` may be the band of target
+    rows from ``row0`` on (a loss that ignores the other rows need not warp them)."""
     B, _, H, W = depth_target.shape
-    Hs, Ws = source.shape[-2:]
+    Hs, Ws = source_hw
     pts = backproject(depth_target, torch.linalg.inv(K_target), row0)
     pts = T_source_target[:, :3, :3] @ pts + T_source_target[:, :3, 3:4]
     uv, in_front = project(pts, K_source)
@@ -157,8 +155,18 @@ def warp(source: Tensor, depth_target: Tensor, K_target: Tensor, K_source: Tenso
     gy = 2.0 * uv[:, 1] / (Hs - 1) - 1.0
     grid = torch.stack([gx, gy], -1).reshape(B, H, W, 2)
     inside = (gx.abs() <= 1.0) & (gy.abs() <= 1.0)
-    valid = (in_front & inside).reshape(B, 1, H, W).to(source.dtype)
+    valid = (in_front & inside).reshape(B, 1, H, W).to(depth_target.dtype)
     grid = torch.where(valid.permute(0, 2, 3, 1) > 0, grid, torch.full_like(grid, 2.0))
+    return grid, valid
+
+
+def warp(source: Tensor, depth_target: Tensor, K_target: Tensor, K_source: Tensor,
+         T_source_target: Tensor, row0: int = 0) -> tuple[Tensor, Tensor]:
+    """Synthesize the target view from ``source`` using target depth and ``T_{source <- target}``.
+
+    Returns the warped image (B, C, H, W) and the validity mask (B, 1, H, W) of ``warp_grid``.
+    """
+    grid, valid = warp_grid(depth_target, K_target, K_source, T_source_target, source.shape[-2:], row0)
     warped = torch.nn.functional.grid_sample(source, grid.to(source.dtype), mode='bilinear',
                                              padding_mode='zeros', align_corners=True)
-    return warped, valid
+    return warped, valid.to(source.dtype)

@@ -2,7 +2,8 @@
 
 Both take every camera of a rig in one batch (``groups`` contiguous chunks of the batch, one per
 camera, each its own masked mean) so that a step runs a few large warps and SSIMs instead of one
-per camera and context; the per-pixel arithmetic is the same as one call per camera.
+per camera and context; the per-pixel arithmetic is the same as one call per camera. The spatial
+term warps and compares only the band of target columns that a neighbour can see (``overlap_columns``).
 """
 
 from __future__ import annotations
@@ -10,10 +11,12 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from ..geometry import warp
-from .photometric import photometric_error, target_stats
+from ..geometry import warp, warp_grid
+from .photometric import TargetStats, photometric_error, target_stats
 
 INVALID = 1e3  # loss assigned to pixels that fall outside a source view before the minimum
+BAND_STEP = 8  # overlap bands' widths rounded up to a multiple of this (fewer distinct shapes)
+BAND_MAX_SHARE = 0.75  # a band wider than this share of the image is not worth its gathers
 
 
 def _warp_masked(src: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, T: Tensor,
@@ -24,6 +27,51 @@ def _warp_masked(src: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, T: Tensor
         return warp(src, depth, K_t, K_s, T, row0)
     warped, valid = warp(torch.cat([src, src_mask], 1), depth, K_t, K_s, T, row0)
     return warped[:, :-1], valid * (warped[:, -1:] > 0.999).to(valid.dtype)
+
+
+def overlap_columns(depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor, source_hw: tuple[int, int],
+                    row0: int = 0) -> Tensor | None:
+    """(rows, width) target columns per pair row: every column in which the source view sees a pixel,
+    plus one either side (SSIM's 3x3 window), one width for all rows; None when that band is most
+    of the image. On a surround rig a neighbour sees a fifth of the image or less, and the columns
+    it cannot see never enter the loss: warping and comparing only the band is the same loss."""
+    with torch.no_grad():
+        _, valid = warp_grid(depth, K_t, K_s, transforms, source_hw, row0)
+        W = depth.shape[-1]
+        seen = valid.amax(2)[:, 0] > 0  # (rows, W)
+        hit = seen.any(1)
+        first = torch.where(hit, seen.to(torch.uint8).argmax(1), 0)  # argmax: the first maximum
+        last = torch.where(hit, W - 1 - seen.flip(1).to(torch.uint8).argmax(1), 0)
+        width = min(W, -(-(int((last - first).max()) + 3) // BAND_STEP) * BAND_STEP)
+        if width > BAND_MAX_SHARE * W:
+            return None
+        start = (first - 1).clamp(0, W - width)
+        return start[:, None] + torch.arange(width, device=depth.device)
+
+
+def _take(x: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
+    """``x[rows[r], :, :, cols[r]]`` as (len(rows), C, H, len(cols[r])), in one gather."""
+    C, H = x.shape[1:3]
+    channel = torch.arange(C, device=x.device)[None, :, None, None]
+    row = torch.arange(H, device=x.device)[None, None, :, None]
+    return x[rows[:, None, None, None], channel, row, cols[:, None, None, :]]
+
+
+def _pair_errors(sources: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
+                 source_masks: Tensor | None, stats: TargetStats, rows_of_pair: Tensor, row0: int) -> Tensor:
+    """(pair rows, 1, H, W) photometric error of each pair's warped source, INVALID where the source
+    does not see the pixel; only the overlap's columns are warped and compared where that pays."""
+    cols = overlap_columns(depth, K_t, K_s, transforms, sources.shape[-2:], row0)
+    if cols is None:
+        warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks, row0)
+        return torch.where(valid > 0, photometric_error(warped, stats.select(rows_of_pair)), INVALID)
+    index = cols[:, None, None, :].expand(*depth.shape[:3], cols.shape[1])
+    K_band = K_t.clone()
+    K_band[:, 0, 2] -= cols[:, 0].to(K_t.dtype)  # column j of the band is image column cols[r, 0] + j
+    warped, valid = _warp_masked(sources, depth.gather(-1, index), K_band, K_s, transforms, source_masks, row0)
+    band = TargetStats(*(_take(x, rows_of_pair, cols) for x in (stats.image, stats.mean, stats.mean_sq)))
+    err = torch.where(valid > 0, photometric_error(warped, band), INVALID)
+    return err.new_full(depth.shape, INVALID).scatter(-1, index, err)
 
 
 def _group_mean_sum(best: Tensor, keep: Tensor, groups: int) -> Tensor:
@@ -91,14 +139,12 @@ def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_
     b0, b1 = max(r0 - 1, 0), min(r1 + 1, H)
     target, depth = target[..., b0:b1, :], depth[..., b0:b1, :]
     mask = mask[..., b0:b1, :] if mask is not None else None
-    warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks, b0)
-    B = warped.shape[0] // pairs
+    B = depth.shape[0] // pairs
     n_targets = target.shape[0] // B
     # the target's SSIM share once per target camera, then one copy per pair
     owner = slots // n_slots
     rows_of_pair = (owner[:, None] * B + torch.arange(B, device=slots.device)).flatten()
-    err = photometric_error(warped, target_stats(target).select(rows_of_pair))
-    err = torch.where(valid > 0, err, INVALID)
+    err = _pair_errors(sources, depth, K_t, K_s, transforms, source_masks, target_stats(target), rows_of_pair, b0)
     table = err.new_full((n_targets * n_slots, B, *err.shape[1:]), INVALID)
     table[slots] = err.reshape(pairs, B, *err.shape[1:])
     best, _ = table.reshape(n_targets, n_slots, B, *err.shape[1:]).min(1)  # (targets, B, 1, H, W)
