@@ -278,6 +278,12 @@ def test_batched_rig_losses_equal_the_per_camera_definition(tiny_config, tmp_pat
     _, spatial_t = _per_camera_reference(model, batch, Forward(depth, None), cfg.train, frames=(0,))
     assert same_time == pytest.approx(spatial_t.item(), rel=1e-6)
     assert same_time != pytest.approx(spatial.item(), rel=1e-3)
+    # the identity reprojection computed once per sample (the trainer's cache) is the term's own
+    identity = SescModel.identity_errors(batch.images)
+    assert identity.shape == (2, 4, 2, 1, 64, 64)
+    torch.manual_seed(0)
+    cached = model.losses(batch, Forward(depth, poses, identity), frozenset({'temporal'}))['temporal'].item()
+    assert cached == terms['temporal'].item()
 
 
 def test_the_hand_written_box_filter_backward_is_the_exact_adjoint():

@@ -5,7 +5,8 @@ ego-motion every time. Stage 3 freezes the depth net, whose forward was about a 
 step (`sesc bench step --profile`); the polish freezes both (its pose net forward was about a tenth
 of an early polish step under py-spy). Keyed by the sample object (held by the cache, so its id is never
 reused), bounded in bytes, least recently used first out; cleared whenever a net may change (any
-other stage).
+other stage). A second instance holds what depends on a sample's images alone (the temporal term's
+identity reprojection, a third of that term's photometric work) and is never cleared.
 """
 
 from __future__ import annotations
@@ -68,6 +69,19 @@ class FrozenNetCache:
                 self._store('depth', s, d)
                 per_sample[b] = d
         return [torch.cat([d[k] for d in per_sample]) for k in range(len(per_sample[0]))]
+
+    def identity(self, samples: list[Sample], batch: Batch) -> Tensor:
+        """The temporal term's identity reprojection error (B, N, 2, 1, H, W) of the batch
+        (``SescModel.identity_errors``): it depends on the images alone, so it never goes stale."""
+        per_sample = self._lookup('identity', samples)
+        missed = [b for b, p in enumerate(per_sample) if p is None]
+        if missed:
+            with torch.no_grad():
+                new = SescModel.identity_errors(batch.images[missed])
+            for j, b in enumerate(missed):
+                self._store('identity', samples[b], [new[j]])
+                per_sample[b] = [new[j]]
+        return torch.stack([p[0] for p in per_sample])
 
     def poses(self, model: SescModel, samples: list[Sample], batch: Batch) -> Tensor:
         """Ego-motion (B, N, 2, 4, 4) of the batch, as ``model.predict_poses`` would give it."""

@@ -17,7 +17,7 @@ from .errors import MethodError
 from .geometry import invert_transform, pose_vector_to_transform
 from .losses.pose_consistency import pose_consistency_loss
 from .losses.smoothness import smoothness_loss
-from .losses.view_synthesis import spatial_loss, temporal_loss
+from .losses.view_synthesis import identity_error, spatial_loss, temporal_loss
 from .networks import DepthNet, PoseNet
 from .rig import LearnableRig
 
@@ -77,6 +77,8 @@ def _scale_K(K: Tensor, f: float) -> Tensor:
 class Forward:
     depth: list[Tensor] | None   # per scale (B*N, 1, h, w)
     poses: Tensor | None         # (B, N, 2, 4, 4): T_{cam@k <- cam@0} for k = -1, +1; None when not asked for
+    identity: Tensor | None = None  # (B, N, 2, 1, H, W): the temporal term's identity reprojection error of
+    #                                 frames t-1, t+1 (SescModel.identity_errors); None: computed in the term
 
 
 class SescModel(nn.Module):
@@ -194,8 +196,19 @@ class SescModel(nn.Module):
                                 .reshape(B, N, 1, H, W))
                            for s, d in enumerate(out.depth[:scales])])  # rows (scale, camera, b)
         mask = masks.flatten(0, 1) if masks is not None else None
+        identity = None if out.identity is None else out.identity.permute(2, 1, 0, 3, 4, 5).flatten(0, 2)
         return temporal_loss(rows(imgs[:, :, 1]), [rows(imgs[:, :, 0]), rows(imgs[:, :, 2])], depth, rows(K),
-                             [rows(out.poses[:, :, 0].float()), rows(out.poses[:, :, 1].float())], mask, N)
+                             [rows(out.poses[:, :, 0].float()), rows(out.poses[:, :, 1].float())], mask, N,
+                             identity)
+
+    @staticmethod
+    def identity_errors(images: Tensor) -> Tensor:
+        """(B, N, 3, 3, H, W) frames -> (B, N, 2, 1, H, W): ``Forward.identity``, which depends on the
+        images alone (a third of the temporal term's photometric work at two decoder scales)."""
+        B, N, _, _, H, W = images.shape
+        imgs = images.flatten(0, 1)
+        err = identity_error(imgs[:, 1], [imgs[:, 0], imgs[:, 2]])  # rows (context, sample x camera)
+        return err.reshape(2, B, N, 1, H, W).permute(1, 2, 0, 3, 4, 5)
 
     def _spatial(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor,
                  frames: tuple[int, ...] = (0, -1, 1), targets: frozenset[int] | None = None) -> Tensor:
@@ -289,7 +302,7 @@ class SescModel(nn.Module):
         if out.depth is None:
             return result
         if self.scale_depth:
-            out = Forward(self._scaled_depth(out.depth, B), out.poses)
+            out = Forward(self._scaled_depth(out.depth, B), out.poses, out.identity)
         imgs = batch.images  # (B, N, 3, 3, H, W)
         H, W = imgs.shape[-2:]
         K = self.intrinsics(batch.K)

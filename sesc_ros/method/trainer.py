@@ -39,6 +39,7 @@ from .step_guard import StepGuard
 
 MAX_LOG_ROWS = 20_000
 FINETUNE_MIN_GAIN_STEP = 0.03  # a stage-1 block that raised the yaw gain less than this ends the fine-tune
+MAX_IDENTITY_MB = 192.0  # the identity errors of 250 samples of 6 cameras at 160 x 96
 POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
 
 __all__ = ['Quality', 'Snapshot', 'Trainer']
@@ -91,6 +92,7 @@ class Trainer:
             self.model.pose_trans_weight = 0.0
         self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in self.rig.others if n not in no_prior})
         self.frozen = FrozenNetCache()  # what the frozen nets give each sample
+        self.per_image = FrozenNetCache(MAX_IDENTITY_MB)  # what a sample's images alone give (never cleared)
         self.rig_size = 0.0  # a stage that keeps the rig's scale holds it at this size (m); 0: free
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
@@ -360,6 +362,9 @@ class Trainer:
         if cached_poses:
             with record_function('forward.pose_net'):
                 out.poses = self.frozen.poses(self.model, samples, batch)
+        if 'temporal' in stage.losses:
+            with record_function('loss.temporal'):
+                out.identity = self.per_image.identity(samples, batch)
         return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales,
                                  stage.settings.spatial_frames, max(stage.settings.resolution, 1)), samples
 

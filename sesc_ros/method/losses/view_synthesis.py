@@ -80,8 +80,17 @@ def _group_mean_sum(best: Tensor, keep: Tensor, groups: int) -> Tensor:
     return (num / keep.reshape(groups, -1).sum(1).clamp_min(1.0)).sum()
 
 
+def identity_error(target: Tensor, contexts: list[Tensor], stats: TargetStats | None = None) -> Tensor:
+    """The identity reprojection's error: each context frame unwarped against the target, rows
+    (context, row). It depends on the images alone, so a trainer may compute it once per sample."""
+    stats = stats or target_stats(target)
+    rows = torch.arange(target.shape[0], device=target.device).repeat(len(contexts))
+    return photometric_error(torch.cat(contexts), stats.select(rows))
+
+
 def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tensor,
-                  poses: list[Tensor], mask: Tensor | None = None, groups: int = 1) -> Tensor:
+                  poses: list[Tensor], mask: Tensor | None = None, groups: int = 1,
+                  identity: Tensor | None = None) -> Tensor:
     """Per-pixel minimum over contexts with monodepth2 auto-masking.
 
     target (B, 3, H, W); contexts[k] (B, 3, H, W) with ``poses[k] = T_{cam@k <- cam@0}`` (B, 4, 4).
@@ -89,6 +98,7 @@ def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tens
     With ``groups`` > 1 the batch holds that many cameras (contiguous chunks): the result is the
     sum of their masked means. ``depth`` may hold S depth maps per target row, stacked (S B, 1, H, W)
     (one per decoder scale): each is its own group set, and the images' shares are computed once.
+    ``identity``: ``identity_error(target, contexts)`` when the caller has it already.
     """
     n, B = len(contexts), target.shape[0]
     S = depth.shape[0] // B
@@ -105,7 +115,8 @@ def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tens
     err = photometric_error(warped, tiled)
     reproj = torch.where(valid > 0, err, INVALID).chunk(n)
     # the identity reprojection does not depend on depth or pose: once per context, shared by the scales
-    identity = photometric_error(torch.cat(contexts), stats.select(torch.arange(B, device=target.device).repeat(n)))
+    if identity is None:
+        identity = identity_error(target, contexts, stats)
     ident = rep(torch.cat(identity.chunk(n), 1))
     # the tie-breaking noise drawn per camera, in camera order (the same numbers as one call per camera)
     ident = ident + torch.cat([torch.randn_like(x) for x in ident.chunk(groups * S)]) * 1e-5
