@@ -142,7 +142,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == 'step':
         from .bench.step import bench_step
 
-        result = bench_step(args.bag, cfg, steps=args.steps, profile=args.profile)
+        result = bench_step(args.bag, cfg, steps=args.steps, profile=args.profile, warm=args.warm)
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2))
         return 0
@@ -280,6 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='scale, alongtrack: networks of a results folder (its checkpoint.pt)')
     b.add_argument('--plot', default=None, help='accuracy: write the error-against-time plot (PNG) here')
     b.add_argument('--steps', type=int, default=25, help='step: timed steps per stage')
+    b.add_argument('--warm', action='store_true',
+                   help="step: fill the per-sample caches first (frozen nets' outputs, the identity reprojection), "
+                        'as a stage sees them once it has drawn every sample')
     b.add_argument('--profile', action='store_true',
                    help='step: also a torch.profiler breakdown (forward / losses / backward / optimiser, top ops)')
     _add_config_args(b)

@@ -27,7 +27,7 @@ def test_no_stage_ends_while_the_steps_are_timed(drive, monkeypatch):
     cfg = config_from_dict({'model': {'height': 64, 'width': 96, 'encoder_channels': [8, 8, 8, 8, 8],
                                       'encoder_blocks': [1, 1, 1, 1], 'decoder_channels': [8, 8, 8, 8, 8]},
                             'train': {'threads': 1}})
-    for profile in (False, True):
-        out = bench_step(str(drive), cfg, steps=2, profile=profile)
+    for profile, warm in ((False, False), (True, True)):
+        out = bench_step(str(drive), cfg, steps=2, profile=profile, warm=warm)
         assert ended == [], (profile, ended)
         assert all(out[s] > 0 for s in ('monodepth', 'rotation', 'extrinsics', 'end_to_end', 'polish'))
