@@ -28,9 +28,11 @@ def spin_in_thread(node, context) -> tuple[threading.Thread, SingleThreadedExecu
 
 
 def stop_spinning(node, executor, context, thread: threading.Thread) -> None:
-    """Tear down what :func:`spin_in_thread` started: trainer, executor, node, context, thread."""
+    """Tear down what :func:`spin_in_thread` started: trainer, executor, thread, node, context. The
+    thread ends before the node goes: a spin still adding the node's waitables to its wait set
+    raised InvalidHandle on a destroyed one (a warning in test_tf's teardown)."""
     node.shutdown()
     executor.shutdown()
+    thread.join(10)
     node.destroy_node()
     rclpy.shutdown(context=context)
-    thread.join(10)
