@@ -37,22 +37,6 @@ def _profile(trainer, steps: int) -> dict:
             'op_calls_per_step': round(sum(e.count for e in events if e.key not in SCOPES) / steps)}
 
 
-def _fill_caches(trainer) -> None:
-    """What a stage's per-sample caches hold once it has drawn every sample: a 1200-step stage over
-    200 samples draws each about 6 times, a 25-step bench hardly twice."""
-    from ..sample import collate
-
-    stage = trainer.stage
-    for sample in trainer.source:
-        batch = collate([sample], trainer.device)
-        if 'temporal' in stage.losses:
-            trainer.per_image.identity([sample], batch)
-        if stage.needs_depth and not stage.train_depth and not trainer.cfg.train.learn_intrinsics:
-            trainer.frozen.depth(trainer.model, [sample], batch)
-        if stage.needs_poses and not stage.train_pose:
-            trainer.frozen.poses(trainer.model, [sample], batch)
-
-
 def bench_step(bag: str, cfg: Config, steps: int = 25, profile: bool = False, warm: bool = False) -> dict:
     """Trainer step time per stage on a bag's samples (stage 2 is one full-batch step over all);
     ``warm``: with the per-sample caches filled first."""
@@ -77,7 +61,7 @@ def bench_step(bag: str, cfg: Config, steps: int = 25, profile: bool = False, wa
         for _ in range(3):  # warm-up (first-step allocations, stage 2's ego-motion cache)
             trainer.step()
         if warm:
-            _fill_caches(trainer)
+            trainer.fill_caches()
         t0 = time.perf_counter()
         for _ in range(steps):
             trainer.step()

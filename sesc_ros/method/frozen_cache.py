@@ -12,6 +12,7 @@ identity reprojection, a third of that term's photometric work) and is never cle
 from __future__ import annotations
 
 import collections
+from collections.abc import Callable
 
 import torch
 from torch import Tensor
@@ -70,27 +71,23 @@ class FrozenNetCache:
                 per_sample[b] = d
         return [torch.cat([d[k] for d in per_sample]) for k in range(len(per_sample[0]))]
 
-    def identity(self, samples: list[Sample], batch: Batch) -> Tensor:
-        """The temporal term's identity reprojection error (B, N, 2, 1, H, W) of the batch
-        (``SescModel.identity_errors``): it depends on the images alone, so it never goes stale."""
-        per_sample = self._lookup('identity', samples)
+    def _batched(self, kind: str, samples: list[Sample], compute: Callable[[list[int]], Tensor]) -> Tensor:
+        """The batch's entries of ``kind``, stacked; ``compute(rows)`` gives the missed rows' at once."""
+        per_sample = self._lookup(kind, samples)
         missed = [b for b, p in enumerate(per_sample) if p is None]
         if missed:
             with torch.no_grad():
-                new = SescModel.identity_errors(batch.images[missed])
+                new = compute(missed)
             for j, b in enumerate(missed):
-                self._store('identity', samples[b], [new[j]])
+                self._store(kind, samples[b], [new[j]])
                 per_sample[b] = [new[j]]
         return torch.stack([p[0] for p in per_sample])
 
+    def identity(self, samples: list[Sample], batch: Batch) -> Tensor:
+        """The temporal term's identity reprojection error (B, N, 2, 1, H, W) of the batch
+        (``SescModel.identity_errors``): it depends on the images alone, so it never goes stale."""
+        return self._batched('identity', samples, lambda rows: SescModel.identity_errors(batch.images[rows]))
+
     def poses(self, model: SescModel, samples: list[Sample], batch: Batch) -> Tensor:
         """Ego-motion (B, N, 2, 4, 4) of the batch, as ``model.predict_poses`` would give it."""
-        per_sample = self._lookup('poses', samples)
-        missed = [b for b, p in enumerate(per_sample) if p is None]
-        if missed:
-            with torch.no_grad():
-                new = model.predict_poses(batch.select(missed))
-            for j, b in enumerate(missed):
-                self._store('poses', samples[b], [new[j]])
-                per_sample[b] = [new[j]]
-        return torch.stack([p[0] for p in per_sample])
+        return self._batched('poses', samples, lambda rows: model.predict_poses(batch.select(rows)))

@@ -19,14 +19,14 @@ import torch
 from torch.profiler import record_function
 
 from ..config import Config, resolve_data_path, torch_threads
-from ..sample import Sample, collate
+from ..sample import Batch, Sample, collate
 from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
 from .curriculum import FINETUNE_STEPS, Stage, build_curriculum
 from .distributed import DistContext
 from .frozen_cache import FrozenNetCache
 from .geometry import euler_to_matrix
-from .model import SescModel
+from .model import Forward, SescModel
 from .networks import select_device
 from .photometric_uncertainty import photometric_uncertainty
 from .rig import LearnableRig
@@ -351,22 +351,40 @@ class Trainer:
         samples = [self.source[int(i)] for i in picks]
         with record_function('collate'):
             batch = collate(samples, self.device, with_hires=stage.settings.resolution > 1)
-        cached = stage.needs_depth and not stage.train_depth and not tc.learn_intrinsics  # depth net frozen
-        cached_poses = stage.needs_poses and not stage.train_pose  # pose net frozen (the polish)
+        cached, cached_poses = self._cached_depth(stage), self._cached_poses(stage)
         forward = self.ddp if self.ddp is not None else self.model
         out = forward(batch, with_depth=stage.needs_depth and not cached, grad_pose=stage.train_pose,
                       grad_depth=stage.train_depth, with_poses=stage.needs_poses and not cached_poses)
-        if cached:
+        self._from_caches(stage, samples, batch, out)
+        return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales,
+                                 stage.settings.spatial_frames, max(stage.settings.resolution, 1)), samples
+
+    def _cached_depth(self, stage: Stage) -> bool:
+        """The stage's depth comes from the cache: the depth net is frozen (and so are the intrinsics)."""
+        return stage.needs_depth and not stage.train_depth and not self.cfg.train.learn_intrinsics
+
+    @staticmethod
+    def _cached_poses(stage: Stage) -> bool:
+        """The stage's ego-motion comes from the cache: the pose net is frozen (the polish)."""
+        return stage.needs_poses and not stage.train_pose
+
+    def _from_caches(self, stage: Stage, samples: list[Sample], batch: Batch, out: Forward) -> None:
+        """Fill ``out`` with what the per-sample caches hold for the stage (computed on a miss)."""
+        if self._cached_depth(stage):
             with record_function('forward.depth_net'):
                 out.depth = self.frozen.depth(self.model, samples, batch)
-        if cached_poses:
+        if self._cached_poses(stage):
             with record_function('forward.pose_net'):
                 out.poses = self.frozen.poses(self.model, samples, batch)
         if 'temporal' in stage.losses:
             with record_function('loss.temporal'):
                 out.identity = self.per_image.identity(samples, batch)
-        return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales,
-                                 stage.settings.spatial_frames, max(stage.settings.resolution, 1)), samples
+
+    def fill_caches(self) -> None:
+        """Every sample's entries of the current stage's caches, as a long stage holds them once it
+        has drawn every sample (``sesc bench step --warm``)."""
+        for sample in self.source:
+            self._from_caches(self.stage, [sample], collate([sample], self.device), Forward(None, None))
 
     def step(self) -> dict[str, float]:
         """One optimisation step of the current stage; returns its losses."""
