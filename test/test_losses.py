@@ -27,6 +27,34 @@ def test_ssim_matches_the_textbook_definition():
     assert photometric_error(a, b).mean() > 0.2
 
 
+def test_the_fused_photometric_error_is_the_definition_and_its_gradient():
+    """photometric_error's hand-written backward (one node) against autograd through the definition:
+    values and gradients to float rounding, on images with saturated SSIM too (the clamp)."""
+    from sesc_ros.method.losses.photometric import _PhotometricError, photometric_error_reference, target_stats
+
+    g = torch.Generator().manual_seed(3)
+    x = torch.rand(3, 3, 11, 13, generator=g, dtype=torch.float64)
+    x[0, :, :4] = 0.5  # flat patches: SSIM's ratio far from 1, and equal pixels (the L1's kink)
+    y = torch.rand(3, 3, 11, 13, generator=g, dtype=torch.float64)
+    y[1] = 1.0 - x[1]  # anticorrelated: the clamp at 1
+    t = target_stats(y)
+    x.requires_grad_(True)
+    fused = photometric_error(x, t)
+    reference = photometric_error_reference(x, t)
+    assert torch.allclose(fused, reference, atol=1e-12)
+    w = torch.rand(fused.shape, generator=g, dtype=torch.float64)
+    (g_fused,) = torch.autograd.grad((fused * w).sum(), x)
+    (g_ref,) = torch.autograd.grad((reference * w).sum(), x)
+    assert torch.allclose(g_fused, g_ref, atol=1e-10)
+    small = target_stats(torch.rand(2, 3, 6, 7, generator=g, dtype=torch.float64))
+    assert torch.autograd.gradcheck(lambda v: _PhotometricError.apply(v, small.image, small.mean, small.mean_sq),
+                                    (torch.rand(2, 3, 6, 7, generator=g, dtype=torch.float64).requires_grad_(True),))
+    # a target with a gradient of its own takes the definition's path, and gets its gradient
+    y.requires_grad_(True)
+    (g_y,) = torch.autograd.grad(photometric_error(x, y).sum(), y)
+    assert g_y.abs().sum() > 0
+
+
 def test_smoothness_is_zero_for_constant_depth_and_edge_aware():
     img = torch.rand(1, 3, 16, 16)
     assert smoothness_loss(torch.full((1, 1, 16, 16), 5.0), img) == 0

@@ -100,6 +100,9 @@ def test_verdict_names_an_undetermined_camera_that_nothing_else_constrains():
     assert not ok and 'side position y' in reason and 'height' in reason, reason
     ok, reason = convergence_verdict(q, 1000, True, 'end_to_end', 1.0, overlapping={'front', 'side'})
     assert ok, reason
+    # a curriculum cut to stages 1-2 (train.skip_stages) never trained a translation
+    ok, reason = convergence_verdict(q, 1000, True, 'rotation', 1.0, overlapping={'front', 'side'}, refined=False)
+    assert not ok and 'skip_stages' in reason, reason
     q.rotation_fit = {'side': {'undetermined': ['roll']}}
     q.turning_fraction = 0.0
     ok, reason = convergence_verdict(q, 1000, True, 'end_to_end', 1.0, overlapping={'front', 'side'})

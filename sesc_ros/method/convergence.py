@@ -150,9 +150,12 @@ def uncertain_axes(final: dict[str, dict], bounds: tuple[float, float]) -> list[
 
 def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name: str,
                         min_speed: float, overlapping: set[str] | None = None,
-                        bounds: tuple[float, float] = (1.0, 0.1)) -> tuple[bool, str]:
+                        bounds: tuple[float, float] = (1.0, 0.1), refined: bool = True) -> tuple[bool, str]:
     """Converged only when the curriculum is done, the estimate is still, the drive excited it and
     the final estimate's uncertainty is within ``bounds`` (deg, m; 1 sigma per axis).
+
+    ``refined``: whether the curriculum holds a stage that trains the extrinsics against the images
+    (stage 3 on); one of stages 1-2 alone never trained a translation, so its end is not "converged".
 
     ``overlapping``: cameras that share a view with another (the spatial term constrains their
     rotation and position); a camera outside it whose rotation or position the ego-motion left
@@ -168,6 +171,9 @@ def convergence_verdict(q: Quality, global_step: int, finished: bool, stage_name
                        + '; drive turns in both directions')
     if not finished:
         return False, f'curriculum running (stage {stage_name})'
+    if not refined:
+        return False, ('no stage after stage 2 ran (train.skip_stages): the translations are the start\'s, '
+                       'the rotations stage 2\'s')
     rot = max(q.rot_change_deg.values(), default=math.inf)
     trans = max(q.trans_change_m.values(), default=math.inf)
     if rot > 0.05 or trans > 0.01:

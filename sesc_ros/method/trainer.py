@@ -487,7 +487,10 @@ class Trainer:
         tc = self.cfg.train
         q.converged, q.reason = convergence_verdict(q, self.global_step, self.finished, self.stage.name,
                                                     self.cfg.ingest.min_speed, self._overlapping,
-                                                    (tc.determined_std_deg, tc.determined_std_m))
+                                                    (tc.determined_std_deg, tc.determined_std_m),
+                                                    refined=not tc.use_extrinsics or any(
+                                                        s.train_extrinsics and not s.full_batch_motion
+                                                        for s in self.stages))
         return q
 
     def _make_snapshot(self, losses: dict[str, float], dt: float) -> Snapshot:

@@ -15,6 +15,7 @@ import gc
 import sys
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -187,10 +188,11 @@ class CalibratorNode(Node):
 
     # ---- trainer lifecycle ------------------------------------------------------------------
     def _start_trainer(self, checkpoint: str = '') -> None:
-        if not self.cfg.node.final_uncertainty:  # off unless asked for (it blocks the trainer thread)
-            self.cfg.train.uncertainty_samples = 0
+        cfg = self.cfg
+        if not cfg.node.final_uncertainty:  # off unless asked for (it blocks the trainer thread)
+            cfg = replace(cfg, train=replace(cfg.train, uncertainty_samples=0))  # the node's own config stays as given
         # one core stays with the callbacks (decode + enqueue) when train.threads is auto
-        trainer = Trainer(self.cfg, self.names, self.buffer, prior=self.prior,
+        trainer = Trainer(cfg, self.names, self.buffer, prior=self.prior,
                           checkpoint_dir=self.cfg.node.save_dir, reserve_cores=1)
         note = trainer.start_note()
         if note:

@@ -1,4 +1,9 @@
-"""Photometric error ``0.85 (1 - SSIM) / 2 + 0.15 |I - I'|`` (SSIM on 3x3 windows, reflection padding)."""
+"""Photometric error ``0.85 (1 - SSIM) / 2 + 0.15 |I - I'|`` (SSIM on 3x3 windows, reflection padding).
+
+``photometric_error`` runs as one autograd node with a hand-written backward (``_PhotometricError``):
+the SSIM's per-pixel arithmetic is a few dozen elementwise passes over the largest tensors of a
+step, and autograd's graph of it stores and replays each. ``ssim`` is the plain definition.
+"""
 
 from __future__ import annotations
 
@@ -14,8 +19,11 @@ C1, C2 = 0.01**2, 0.03**2
 def _box3(x: Tensor) -> Tensor:
     """3x3 mean of a reflection-padded (.., H+2, W+2) tensor -> (.., H, W); separable slices
     (several times faster on CPU than avg_pool2d, forward and backward)."""
-    rows = x[..., :-2, :] + x[..., 1:-1, :] + x[..., 2:, :]
-    return (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]) / 9.0
+    rows = x[..., :-2, :] + x[..., 1:-1, :]
+    rows += x[..., 2:, :]  # in place: each fresh full-size temporary costs more than its arithmetic here
+    out = rows[..., :-2] + rows[..., 1:-1]
+    out += rows[..., 2:]
+    return out.div_(9.0)
 
 
 class _ReflectBox3(torch.autograd.Function):
@@ -32,18 +40,23 @@ class _ReflectBox3(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, g: Tensor) -> Tensor:  # type: ignore[override]
-        gp = _box3(F.pad(g, (2, 2, 2, 2)))  # gradient w.r.t. the padded input, (.., H + 2, W + 2)
-        gx = gp[..., 1:-1, 1:-1].clone()
-        # padded row 0 is input row 1, padded row H + 1 is input row H - 2 (likewise columns, corners)
-        gx[..., 1, :] += gp[..., 0, 1:-1]
-        gx[..., -2, :] += gp[..., -1, 1:-1]
-        gx[..., :, 1] += gp[..., 1:-1, 0]
-        gx[..., :, -2] += gp[..., 1:-1, -1]
-        gx[..., 1, 1] += gp[..., 0, 0]
-        gx[..., 1, -2] += gp[..., 0, -1]
-        gx[..., -2, 1] += gp[..., -1, 0]
-        gx[..., -2, -2] += gp[..., -1, -1]
-        return gx
+        return _box3_padded_adjoint(g)
+
+
+def _box3_padded_adjoint(g: Tensor) -> Tensor:
+    """The adjoint of ``_box3_padded``: a box filter of the zero-padded ``g``, the reflected border folded back."""
+    gp = _box3(F.pad(g, (2, 2, 2, 2)))  # gradient w.r.t. the padded input, (.., H + 2, W + 2)
+    gx = gp[..., 1:-1, 1:-1].clone()
+    # padded row 0 is input row 1, padded row H + 1 is input row H - 2 (likewise columns, corners)
+    gx[..., 1, :] += gp[..., 0, 1:-1]
+    gx[..., -2, :] += gp[..., -1, 1:-1]
+    gx[..., :, 1] += gp[..., 1:-1, 0]
+    gx[..., :, -2] += gp[..., 1:-1, -1]
+    gx[..., 1, 1] += gp[..., 0, 0]
+    gx[..., 1, -2] += gp[..., 0, -1]
+    gx[..., -2, 1] += gp[..., -1, 0]
+    gx[..., -2, -2] += gp[..., -1, -1]
+    return gx
 
 
 def _box3_padded(x: Tensor) -> Tensor:
@@ -82,8 +95,56 @@ def ssim(x: Tensor, y: Tensor | TargetStats) -> Tensor:
     return ((1 - n / d) / 2).clamp(0, 1)
 
 
-def photometric_error(pred: Tensor, target: Tensor | TargetStats) -> Tensor:
-    """(B, C, H, W) images -> (B, 1, H, W) error; ``target`` may carry its precomputed stats."""
+class _PhotometricError(torch.autograd.Function):
+    """``photometric_error`` of a prediction against a constant target (its image and SSIM share),
+    as one node: the forward computes in place where it can and keeps the few tensors the
+    backward's closed form needs. The gradient flows to the prediction only."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, y: Tensor, mu_y: Tensor, yy: Tensor) -> Tensor:  # type: ignore[override]
+        C = x.shape[1]
+        mu_x, xx, xy = _box3_padded(torch.cat([x, x * x, x * y], 1)).split(C, 1)
+        ab = mu_x * mu_y
+        n1 = (2 * ab).add_(C1)                    # 2 mu_x mu_y + C1
+        n2 = (xy - ab).mul_(2).add_(C2)           # 2 sigma_xy + C2
+        a2 = mu_x * mu_x
+        b2 = mu_y * mu_y
+        d1 = (a2 + b2).add_(C1)                   # mu_x^2 + mu_y^2 + C1
+        d2 = (xx - a2).add_(yy).sub_(b2).add_(C2)  # sigma_x + sigma_y + C2
+        d = d1 * d2
+        r = (n1 * n2).div_(d)
+        s = r.neg().add_(1).mul_(0.5)             # (1 - SSIM) / 2
+        inside = (s >= 0) & (s <= 1)              # the clamp passes the gradient here only
+        diff = x - y
+        err = s.clamp_(0, 1).mean(1, keepdim=True).mul_(0.85).add_(diff.abs().mean(1, keepdim=True), alpha=0.15)
+        ctx.save_for_backward(x, y, mu_x, mu_y, n1, n2, d1, d2, d, r, inside, diff)
+        return err
+
+    @staticmethod
+    def backward(ctx, g: Tensor) -> tuple[Tensor, None, None, None]:  # type: ignore[override]
+        x, y, mu_x, mu_y, n1, n2, d1, d2, d, r, inside, diff = ctx.saved_tensors
+        C = x.shape[1]
+        g_n = (g * (-0.85 / (2 * C))).mul(inside).div_(d)  # of n = n1 n2 (SSIM = n / d)
+        g_d = -(g_n * r)
+        g_n1, g_n2, g_d1, g_d2 = g_n * n2, g_n * n1, g_d * d2, g_d * d1
+        g_mu = (g_n1 - g_n2).mul_(mu_y).add_((g_d1 - g_d2).mul_(mu_x)).mul_(2)
+        # the box filter's inputs were x, x^2 and x y: mu_x, xx (through d2) and xy (through n2)
+        g_x, g_xx, g_xy = _box3_padded_adjoint(torch.cat([g_mu, g_d2, g_n2.mul_(2)], 1)).split(C, 1)
+        g_l1 = diff.sign().mul_(g * (0.15 / C))  # saved tensors stay intact (retain_graph)
+        return g_x.add_(g_xx.mul_(x).mul_(2)).add_(g_xy.mul_(y)).add_(g_l1), None, None, None
+
+
+def photometric_error_reference(pred: Tensor, target: Tensor | TargetStats) -> Tensor:
+    """``photometric_error`` by its definition, through autograd (the tests' reference; a target
+    that carries a gradient)."""
     image = target.image if isinstance(target, TargetStats) else target
     l1 = (pred - image).abs().mean(1, keepdim=True)
     return 0.85 * ssim(pred, target).mean(1, keepdim=True) + 0.15 * l1
+
+
+def photometric_error(pred: Tensor, target: Tensor | TargetStats) -> Tensor:
+    """(B, C, H, W) images -> (B, 1, H, W) error; ``target`` may carry its precomputed stats."""
+    t = target if isinstance(target, TargetStats) else target_stats(target)
+    if torch.is_grad_enabled() and any(v.requires_grad for v in (t.image, t.mean, t.mean_sq)):
+        return photometric_error_reference(pred, t)
+    return _PhotometricError.apply(pred, t.image, t.mean, t.mean_sq)

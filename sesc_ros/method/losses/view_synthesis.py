@@ -50,11 +50,10 @@ def overlap_columns(depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
 
 
 def _take(x: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
-    """``x[rows[r], :, :, cols[r]]`` as (len(rows), C, H, len(cols[r])), in one gather."""
+    """``x[rows[r], :, :, cols[r]]`` as (len(rows), C, H, len(cols[r])): the rows, then a gather of
+    the columns (several times faster than one advanced index over four dimensions)."""
     C, H = x.shape[1:3]
-    channel = torch.arange(C, device=x.device)[None, :, None, None]
-    row = torch.arange(H, device=x.device)[None, None, :, None]
-    return x[rows[:, None, None, None], channel, row, cols[:, None, None, :]]
+    return x.index_select(0, rows).gather(-1, cols[:, None, None, :].expand(-1, C, H, -1))
 
 
 def _pair_errors(sources: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
@@ -69,7 +68,8 @@ def _pair_errors(sources: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, trans
     K_band = K_t.clone()
     K_band[:, 0, 2] -= cols[:, 0].to(K_t.dtype)  # column j of the band is image column cols[r, 0] + j
     warped, valid = _warp_masked(sources, depth.gather(-1, index), K_band, K_s, transforms, source_masks, row0)
-    band = TargetStats(*(_take(x, rows_of_pair, cols) for x in (stats.image, stats.mean, stats.mean_sq)))
+    band = TargetStats(*_take(torch.cat([stats.image, stats.mean, stats.mean_sq], 1), rows_of_pair, cols)
+                       .split(stats.image.shape[1], 1))
     err = torch.where(valid > 0, photometric_error(warped, band), INVALID)
     return err.new_full(depth.shape, INVALID).scatter(-1, index, err)
 
