@@ -15,11 +15,11 @@ DEMO_BAG = 'bags/ddad6_sample'
 DEMO_CONFIG = 'config/ddad6.yaml'
 # Stage lengths sized so that the demo finishes in about 10 minutes on 2 CPU cores; stage 1 starts
 # from the shipped networks checkpoint (see docs/checkpoints.md for the command that trains it).
-# Without the polish: 150 of its steps in place of stage 4 took the demo from 0.131 m / 0.47 deg to
-# 0.119 m / 0.53 deg in 34 s more (docs/benchmarks.md "The polish as a default stage").
+# The polish at 200 steps after stage 4 (session 17, once its step had become cheap): 0.1115 m /
+# 0.462 deg -> 0.0997 m / 0.322 deg for 54 s more, 4 min 13 s in all (docs/benchmarks.md "Session 17").
 DEMO_OVERRIDES = ['train.stages.monodepth.steps=150', 'train.stages.rotation.steps=600',
                   'train.stages.extrinsics.steps=450', 'train.stages.end_to_end.steps=150',
-                  'train.skip_stages=[polish]',
+                  'train.stages.polish.steps=200',
                   # the final uncertainty costs six cameras about 3 minutes on 2 cores (docs/benchmarks.md):
                   # more than the demo's stage 4; --set train.uncertainty_samples=32 turns it on
                   'train.uncertainty_samples=0']

@@ -12,6 +12,10 @@ from sesc_ros.outputs.groundtruth import read_ground_truth
 from sesc_ros.sim.simulate import SimConfig, simulate
 
 STEPS = 300  # stage 3 at the travel rate: 0.54 m needs ~60 of them; at 200 the baseline ended 5.2 % long
+# The baseline follows the fine-tuned depth's scale. After 100 fine-tune steps that scale still
+# moved with float rounding alone: the same run ended at 0.557 m or 0.501 m with the photometric
+# error computed two ways that agree to 2e-6 (session 17). After 300 it ended at 0.536 / 0.530 m.
+FINETUNE = 300
 
 
 @pytest.fixture(scope='module')
@@ -21,11 +25,11 @@ def drive(tmp_path_factory):
 
 
 def test_a_stereo_baseline_is_recovered_from_zero_translation(drive):
-    """A 4 s drive, the shipped networks fine-tuned for 100 steps, 300 steps of stage 3: measured
-    0.554 m for the true 0.540 (its component along the optical axis is the one still off, 8 cm)."""
+    """A 4 s drive, the shipped networks fine-tuned for 300 steps, 300 steps of stage 3: measured
+    0.530 m for the true 0.540 (0.536 m with the photometric error's autograd definition)."""
     cfg = load_config(str(ROOT / 'config' / 'stereo.yaml'),
                       ['ingest.use_prior=false', 'train.threads=2', 'train.skip_stages=[end_to_end,polish]',
-                       'train.stages.monodepth.steps=100', 'train.stages.rotation.steps=50',
+                       f'train.stages.monodepth.steps={FINETUNE}', 'train.stages.rotation.steps=50',
                        f'train.stages.extrinsics.steps={STEPS}', 'train.checkpoint_every=0'])
     ing = ingest_bag(drive, cfg, progress=False)
     gt = ground_truth_for(read_ground_truth(drive / 'ground_truth.yaml'), ing.cams).extrinsics()
