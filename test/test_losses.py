@@ -29,14 +29,15 @@ def test_ssim_matches_the_textbook_definition():
 
 def test_the_fused_photometric_error_is_the_definition_and_its_gradient():
     """photometric_error's hand-written backward (one node) against autograd through the definition:
-    values and gradients to float rounding, on images with saturated SSIM too (the clamp)."""
+    values and gradients to float rounding, with flat and anticorrelated patches. (SSIM lies in
+    [-1, 1], so the clamp to [0, 1] and the L1's kink at equal pixels are not reached here.)"""
     from sesc_ros.method.losses.photometric import _PhotometricError, photometric_error_reference, target_stats
 
     g = torch.Generator().manual_seed(3)
     x = torch.rand(3, 3, 11, 13, generator=g, dtype=torch.float64)
-    x[0, :, :4] = 0.5  # flat patches: SSIM's ratio far from 1, and equal pixels (the L1's kink)
+    x[0, :, :4] = 0.5  # flat patches: sigma_x = 0
     y = torch.rand(3, 3, 11, 13, generator=g, dtype=torch.float64)
-    y[1] = 1.0 - x[1]  # anticorrelated: the clamp at 1
+    y[1] = 1.0 - x[1]  # anticorrelated: SSIM near -1, the error near its top
     t = target_stats(y)
     x.requires_grad_(True)
     fused = photometric_error(x, t)

@@ -37,6 +37,12 @@ class Stage:
         return bool(self.losses & {'temporal', 'spatial', 'smooth'})
 
     @property
+    def refines_extrinsics(self) -> bool:
+        """Whether the stage trains the extrinsics against the images (stage 3 on; not stage 2's
+        rotations from the ego-motion)."""
+        return self.train_extrinsics and not self.full_batch_motion
+
+    @property
     def needs_poses(self) -> bool:
         """Whether a step needs the pose net's ego-motion (not for same-time spatial pairs alone)."""
         spatio_temporal = 'spatial' in self.losses and self.settings.spatial_frames != 1

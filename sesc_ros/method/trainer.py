@@ -485,12 +485,10 @@ class Trainer:
         q.rotation_fit = {n: dict(v) for n, v in self.stage2.verdict.items()}
         q.final_uncertainty = {n: dict(v) for n, v in self.final_uncertainty.items()}
         tc = self.cfg.train
+        refined = not tc.use_extrinsics or any(s.refines_extrinsics for s in self.stages)
         q.converged, q.reason = convergence_verdict(q, self.global_step, self.finished, self.stage.name,
                                                     self.cfg.ingest.min_speed, self._overlapping,
-                                                    (tc.determined_std_deg, tc.determined_std_m),
-                                                    refined=not tc.use_extrinsics or any(
-                                                        s.train_extrinsics and not s.full_batch_motion
-                                                        for s in self.stages))
+                                                    (tc.determined_std_deg, tc.determined_std_m), refined)
         return q
 
     def _make_snapshot(self, losses: dict[str, float], dt: float) -> Snapshot:
