@@ -65,6 +65,15 @@ def rotation_angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, cos))))
 
 
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """The axis times the angle (rad) of a rotation matrix (its logarithm; angles below pi)."""
+    q = quaternion_from_matrix(R)  # w >= 0: the angle is at most pi
+    s = float(np.linalg.norm(q[:3]))
+    if s < 1e-12:
+        return 2.0 * q[:3]
+    return q[:3] / s * 2.0 * math.atan2(s, q[3])
+
+
 def small_perturbation(rng: np.random.Generator, deg: float, metres: float) -> np.ndarray:
     """A random rigid transform with a rotation of ``deg`` and a translation of ``metres``."""
     axis = rng.normal(size=3)

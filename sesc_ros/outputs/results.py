@@ -15,7 +15,15 @@ from ..method.trainer import Snapshot
 from ..transforms import matrix_from_quaternion, quaternion_from_matrix, rotation_angle_deg, rpy_from_matrix, transform
 from .atomic import atomic_path, write_text_atomic
 from .errors import OutputError
-from .evaluation import AXES, CameraError, extrinsic_errors, format_table, mean_abs_axis_errors, mean_errors
+from .evaluation import (
+    AXES,
+    CameraError,
+    extrinsic_errors,
+    format_table,
+    mean_abs_axis_errors,
+    mean_abs_rotation_axis_errors,
+    mean_errors,
+)
 from .groundtruth import GroundTruth
 
 FORMAT = 'sesc_calibration/1'
@@ -116,7 +124,9 @@ def write_results(out_dir: Path, snap: Snapshot, cameras: list, reference: str,
         report['errors_vs_ground_truth'] = {'cameras': [asdict(e) for e in errs],
                                             'mean_translation_m': t, 'mean_rotation_deg': r,
                                             'mean_abs_position_error_m': dict(zip(AXES, mean_abs_axis_errors(errs),
-                                                                                  strict=True))}
+                                                                                  strict=True)),
+                                            'mean_abs_rotation_error_deg': dict(zip(
+                                                AXES, mean_abs_rotation_axis_errors(errs), strict=True))}
         focal = intrinsics_errors(refined, camera_info or {}, ground_truth)
         if focal:
             report['intrinsics_vs_ground_truth'] = focal

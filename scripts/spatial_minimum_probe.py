@@ -1,0 +1,156 @@
+"""Where the frozen spatial term puts its minimum around the TRUE extrinsics, every axis of every camera.
+
+    .venv/bin/python scripts/spatial_minimum_probe.py BAG CONFIG [RESULTS/checkpoint.pt] [--every 8]
+                                                      [--variants tt,nt,tn,nn] [--held-out] [--frames 1]
+                                                      [--descent STEPS [--full-batch]] [--set KEY=VALUE]
+
+`sesc bench alongtrack` scans one camera at a time along the direction of travel. This asks the
+joint question for all cameras and all six axes at once: from the truth, the Newton step of the
+spatial + spatio-temporal term (the polish's objective, the networks frozen) over every ``--every``-th
+moving sample, shortened to the objective's lowest value along it (``line_search``), with the
+simulator's depth (depth.npz) and ego-motion (trajectory.csv) swapped for the checkpoint's networks'
+one at a time (t = true, n = net; depth first). The step is where that objective's minimum lies,
+minus the truth: a variant whose step is large names the input that moves the minimum.
+
+``--held-out`` also scores the truth and truth + step on the samples in between (``every / 2``
+later): a step that fits the probe's samples' noise along a flat direction scores worse there.
+
+Rotations are printed as the camera's pose error (rotation vector about the reference camera's
+x right / y down / z forward, degrees), as the error table's ``about x / y / z`` column reads a
+calibration's (``CameraError.rotation_error_deg``); centres in millimetres of the reference frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from sesc_ros.bench.scale import simulated_truth
+from sesc_ros.config import load_config
+from sesc_ros.method.losses import view_synthesis
+from sesc_ros.method.model import Forward
+from sesc_ros.method.photometric_uncertainty import CHUNK, FrozenObjective, curvature, line_search
+
+VARIANT_NAMES = {'tt': 'true depth, true motion', 'nt': 'net depth, true motion',
+                 'tn': 'true depth, net motion', 'nn': 'net depth, net motion'}
+
+
+def _chunks(batch, depth, motion, idx):
+    return [(batch.select(idx[a:a + CHUNK]), Forward([depth[idx[a:a + CHUNK]].flatten(0, 1)],
+                                                     motion[idx[a:a + CHUNK]].float()))
+            for a in range(0, len(idx), CHUNK)]
+
+
+def _erode_validity() -> None:
+    """Patch the view-synthesis warps so that a pixel counts only when its whole 3x3 window is valid."""
+    plain = view_synthesis._warp_masked
+
+    def eroded(*args, **kwargs):
+        warped, valid = plain(*args, **kwargs)
+        return warped, 1.0 - torch.nn.functional.max_pool2d(1.0 - valid, 3, 1, 1)
+
+    view_synthesis._warp_masked = eroded
+
+
+def _descent(model, objective: FrozenObjective, steps: int, frames: int, E_true: torch.Tensor,
+             full_batch: bool = False, window: int = 50) -> torch.Tensor:
+    """The polish's optimiser on ``theta`` from zero (the truth): Adam at 1e-3, one chunk a step in a
+    seeded random order (``full_batch``: all of them), the autograd gradient (which, unlike the line
+    search's values, does not see pixels entering or leaving the overlap); returns the mean
+    ``theta`` of the last ``window`` steps."""
+    per_chunk = [FrozenObjective(model, [c], frames, 1, False, extrinsics=E_true) for c in objective.chunks]
+    theta = torch.zeros(objective.p, dtype=torch.float64, device=E_true.device, requires_grad=True)
+    opt = torch.optim.Adam([theta], lr=1e-3)
+    rng = np.random.default_rng(0)
+    tail = []
+    for k in range(steps):
+        part = objective if full_batch else per_chunk[int(rng.integers(len(per_chunk)))]
+        theta.grad = part.gradient(theta.detach())
+        opt.step()
+        if k >= steps - window:
+            tail.append(theta.detach().clone())
+        if (k + 1) % 100 == 0:
+            d = theta.detach().reshape(-1, 6)
+            print(f'   step {k + 1}: mean |rotation| {np.degrees(float(d[:, :3].norm(dim=1).mean())):.3f} deg, '
+                  f'mean |centre| {1000 * float(d[:, 3:].norm(dim=1).mean()):.1f} mm', flush=True)
+    return torch.stack(tail).mean(0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('bag')
+    ap.add_argument('config')
+    ap.add_argument('checkpoint', nargs='?', default='',
+                    help='a results checkpoint.pt (without: untrained networks, for the true-depth variants)')
+    ap.add_argument('--every', type=int, default=8)
+    ap.add_argument('--variants', default='tt,nt,tn,nn')
+    ap.add_argument('--held-out', action='store_true')
+    ap.add_argument('--descent', type=int, default=0, metavar='STEPS',
+                    help='instead of the Newton step: Adam (1e-3, one chunk of 4 samples a step, as the polish) '
+                         'from the truth for STEPS steps, the drift of the mean of the last 50')
+    ap.add_argument('--full-batch', action='store_true',
+                    help='with --descent: every probe sample in every step (the gradient flow, without the noise)')
+    ap.add_argument('--erode', action='store_true',
+                    help='drop the pixels whose 3x3 SSIM window reaches outside the source view (a test of '
+                         'whether the overlap\'s edge, where the window sees the warp\'s zero fill, moves the minimum)')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override a config value, e.g. --set model.width=320 --set model.height=192')
+    ap.add_argument('--frames', type=int, default=0, choices=(0, 1),
+                    help='1: same-time pairs alone (spatial_frames 1); 0: also the spatio-temporal pairs')
+    args = ap.parse_args()
+    if args.erode:
+        _erode_validity()
+    half = max(args.every // 2, 1)
+    cfg = load_config(args.config, args.set)
+    truth = simulated_truth(args.bag, cfg, args.checkpoint, half if args.held_out else args.every,
+                            what='minimum')
+    model, batch, names = truth.trainer.model, truth.batch, truth.names
+    B, N = batch.size
+    fit = list(range(0, B, 2)) if args.held_out else list(range(B))
+    held = list(range(1, B, 2)) if args.held_out else []
+    dev = truth.trainer.device
+    E_true = torch.from_numpy(np.stack([truth.ground_truth.camera(n).T_cam_from_ref for n in names])).to(dev)
+    with torch.no_grad():
+        net_motion = model.predict_poses(batch)
+        K = model.intrinsics(batch.K)
+        net_depth = model.depth_net(batch.images.flatten(0, 1)[:, 1], K.flatten(0, 1)[:, 0, 0])[0]
+        net_depth = net_depth.reshape(B, N, 1, *batch.images.shape[-2:])
+    depths = {'t': truth.true_depth, 'n': net_depth}
+    motions = {'t': truth.true_motion, 'n': net_motion}
+    others = [n for i, n in enumerate(names) if i != model.ref_index]
+    print(f'{len(fit)} samples' + (f', {len(held)} held out' if held else ''), flush=True)
+    for key in args.variants.split(','):
+        t0 = time.perf_counter()
+        depth, motion = depths[key[0]], motions[key[1]]
+        objective = FrozenObjective(model, _chunks(batch, depth, motion, fit), args.frames, 1, False,
+                                    extrinsics=E_true)
+        if args.descent:
+            step = _descent(model, objective, args.descent, args.frames, E_true, args.full_batch)
+            line = f'{VARIANT_NAMES[key]} ({time.perf_counter() - t0:.0f} s): Adam from the truth, where it went'
+        else:
+            g = objective.gradient(torch.zeros(objective.p, dtype=torch.float64, device=dev))
+            vals, vecs = torch.linalg.eigh(curvature(objective))
+            keep = vals > 1e-9 * vals.abs().max()
+            step = line_search(objective, -((vecs[:, keep] / vals[keep]) @ vecs[:, keep].T @ g))
+            line = f'{VARIANT_NAMES[key]} ({time.perf_counter() - t0:.0f} s): minimum minus truth'
+        if held:
+            other = FrozenObjective(model, _chunks(batch, depth, motion, held), args.frames, 1, False,
+                                    extrinsics=E_true)
+            zero = torch.zeros_like(step)
+            line += (f'; objective at truth / at the step: probe samples {objective.value(zero):.6f} / '
+                     f'{objective.value(step):.6f}, held out {other.value(zero):.6f} / {other.value(step):.6f}')
+        print(line, flush=True)
+        off = step.cpu().numpy()
+        for j, n in enumerate(others):
+            # perturb's w rotates T_{cam <- ref} as R exp([w]): the camera's pose turns by -w
+            rot = -np.degrees(off[6 * j:6 * j + 3])
+            pos = 1000 * off[6 * j + 3:6 * j + 6]
+            print(f'   {n:12s} pose rotation x/y/z deg {rot[0]:+.3f} {rot[1]:+.3f} {rot[2]:+.3f}   '
+                  f'centre x/y/z mm {pos[0]:+6.1f} {pos[1]:+6.1f} {pos[2]:+6.1f}', flush=True)
+
+
+if __name__ == '__main__':
+    main()
