@@ -82,7 +82,7 @@ class StageConfig:
     tol_deg: float = 0.0                   # early stop when rotation change over the window is below
     tol_m: float = 0.0
     temporal_scales: int = 0               # the temporal term at the N finest decoder scales; 0 = the table's
-                                           # (the finest in stages 3-4, every scale in stage 1)
+                                           # (the finest in stage 4, every scale in stages 1 and 3)
     batch_size: int = 0                    # rig samples per step in this stage; 0 = train.batch_size
     spatial_frames: int = 0                # the spatial term's source frames: 1 = time t alone (no
                                            # spatio-temporal pairs, no pose net); 0 = t-1, t, t+1

@@ -131,9 +131,10 @@ def fleet(tmp_path_factory):
 
 def test_per_drive_residuals_recover_a_3cm_difference_across_two_ranks(fleet, tmp_path):
     """The shipped networks fine-tuned for 100 steps, 600 steps of stage 3, one drive per rank.
-    Measured: right camera 29 mm further out on drive 2 (true 30), each drive's own rig 0.022 /
-    0.009 m and 0.13 / 0.09 deg from its truth; the along-track component of the difference is
-    the noisy one (-23 mm, issue 13's bias)."""
+    Measured when written: right camera 29 mm further out on drive 2 (true 30), each drive's own
+    rig 0.022 / 0.009 m and 0.13 / 0.09 deg from its truth; the along-track component of the
+    difference is the noisy one (-23 mm, issue 13's bias). Session 18: 20.8 mm (the bound's edge;
+    20.0 with stage 3's temporal term at the finest scale alone)."""
     out = tmp_path / 'res'
     sets = ['train.threads=1', 'train.sequence_residuals=true', 'train.checkpoint_every=0',
             'train.stages.monodepth.steps=100', 'train.stages.rotation.steps=50',

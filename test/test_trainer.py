@@ -187,16 +187,17 @@ def test_stage_1_is_a_short_fine_tune_from_shipped_networks_and_explicit_lengths
     assert got['end_to_end'].tol_deg > 0 and got['end_to_end'].tol_m > 0
 
 
-def test_stages_3_and_4_take_the_temporal_term_at_the_finest_scale_unless_told_otherwise():
+def test_stage_4_takes_the_temporal_term_at_the_finest_scale_unless_told_otherwise():
     from sesc_ros.config import TrainConfig, config_from_dict
     from sesc_ros.method.curriculum import build_curriculum
 
     default = {s.name: s.settings.temporal_scales for s in build_curriculum(TrainConfig())}
-    assert default['extrinsics'] == default['end_to_end'] == 1
-    assert default['monodepth'] == 0  # stage 1 trains the whole decoder: every scale
-    both = config_from_dict({'train': {'stages': {'extrinsics': {'temporal_scales': 2}}}}).train
-    got = {s.name: s.settings.temporal_scales for s in build_curriculum(both)}
-    assert got['extrinsics'] == 2 and got['end_to_end'] == 1
+    assert default['end_to_end'] == 1
+    assert default['monodepth'] == default['extrinsics'] == 0  # every scale
+    changed = config_from_dict({'train': {'stages': {'end_to_end': {'temporal_scales': 2},
+                                                     'extrinsics': {'temporal_scales': 1}}}}).train
+    got = {s.name: s.settings.temporal_scales for s in build_curriculum(changed)}
+    assert got['end_to_end'] == 2 and got['extrinsics'] == 1
 
 
 def test_only_an_extrinsics_only_spatial_stage_may_run_above_the_training_resolution():

@@ -61,12 +61,14 @@ TOL_ROTATION_DEG = 0.001  # stage 2: full-batch and noise-free, so a small chang
 TOL_DEG, TOL_M = 0.02, 0.002
 TOL_DEG_END_TO_END, TOL_M_END_TO_END = 0.002, 0.0002
 MIN_STEPS_PHOTOMETRIC = 300
-# Stages 3 and 4 take the temporal term at the finest decoder scale only: there it trains the pose
-# net (and, at stage 4's 1e-5, the depth net), and the coarse scale's copy of the same photometric
-# signal cost a third of a stage-3 step. Measured in session 18 (docs/benchmarks.md), on the ddad6
-# bench drive (seeds 0, 1) and the stereo one (seeds 0-3): the same errors within the seed spread,
-# stage-3 steps 1.36x and stage-4 steps 1.2-1.3x cheaper. `temporal_scales=2` restores both scales.
-TEMPORAL_SCALES_PHOTOMETRIC = 1
+# Stage 4 takes the temporal term at the finest decoder scale only: it trains the depth net at 1e-5
+# and nothing downstream reads the coarse scale. Measured in session 18 (docs/benchmarks.md), on the
+# ddad6 bench drive (seeds 0, 1) and the stereo one (seeds 0-3): the same errors within the seed
+# spread, stage-4 steps 1.2-1.3x cheaper. `temporal_scales=2` restores both scales. Stage 3 keeps
+# both for now: at the finest alone its step is 1.36x cheaper and six full runs ended as accurate,
+# but test_distributed's short two-drive run, whose recovered 30 mm per-drive residual sits at its
+# 20 mm bound (20.8 mm), read 20.0 mm with it; that needs a longer look than one run.
+TEMPORAL_SCALES_END_TO_END = 1
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
@@ -75,11 +77,11 @@ STAGES: tuple[Stage, ...] = (
           full_batch_motion=True, schedule='cosine'),
     Stage('extrinsics', False, True, True, frozenset({'temporal', 'spatial', 'pose_consistency'}), 'adam',
           StageConfig('extrinsics', steps=1200, lr_nets=2e-4, lr_extrinsics=1e-3, min_steps=MIN_STEPS_PHOTOMETRIC,
-                      tol_deg=TOL_DEG, tol_m=TOL_M, temporal_scales=TEMPORAL_SCALES_PHOTOMETRIC)),
+                      tol_deg=TOL_DEG, tol_m=TOL_M)),
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
           'adam', StageConfig('end_to_end', steps=300, lr_nets=1e-5, lr_extrinsics=1e-4,
                               min_steps=MIN_STEPS_PHOTOMETRIC, tol_deg=TOL_DEG_END_TO_END, tol_m=TOL_M_END_TO_END,
-                              temporal_scales=TEMPORAL_SCALES_PHOTOMETRIC)),
+                              temporal_scales=TEMPORAL_SCALES_END_TO_END)),
     # Not in the paper: the extrinsics alone against the frozen networks' spatial term, 4 samples a
     # step. On the ddad6 bench drive it took a finished default calibration from 0.063 m / 0.34 deg to
     # 0.041 m / 0.24 deg in 400 steps, where stage 4's 900 steps bought 5 mm; with the
