@@ -136,6 +136,10 @@ class TrainConfig:
     travel_lr_factor: float = 10.0         # stage 3's translation rate x this while a camera's translation start
                                            # is unknown (no prior, no cameras.<name>.position): Adam moves a
                                            # parameter about its rate per step, and 1e-3 does not travel metres
+    hand_eye: bool = True                  # after stage 2, a translation no prior or position gives starts where
+                                           # the cameras' tracked corners put it as the vehicle turns (hand-eye,
+                                           # method/hand_eye.py): along the reference's axis of travel; the
+                                           # sideways offset and the height stay at zero for stage 3 to find
     finetune_min_yaw_gain: float = 0.7     # stage 1 from train.init_checkpoint: the fine-tune goes on, one more
                                            # block of its length at a time, while the pose net follows less than
                                            # this share of the odometry's turning (a rig the networks never saw);

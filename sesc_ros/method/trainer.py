@@ -26,11 +26,19 @@ from .curriculum import FINETUNE_STEPS, Stage, build_curriculum
 from .distributed import DistContext
 from .frozen_cache import FrozenNetCache
 from .geometry import euler_to_matrix
+from .hand_eye import fit_from_samples
+from .losses.pose_consistency import turn_axis
 from .model import Forward, SescModel
 from .networks import select_device
 from .photometric_uncertainty import photometric_uncertainty
 from .rig import LearnableRig
-from .rig_layout import OPTICAL_IN_BASE, configured_positions, reference_orientation, translations_from_positions
+from .rig_layout import (
+    MIN_TURN_RAD,
+    OPTICAL_IN_BASE,
+    configured_positions,
+    reference_orientation,
+    translations_from_positions,
+)
 from .rotation_stage import MIN_ODOMETRY_TURN_DEG, RotationStage
 from .snapshot import Quality, Snapshot
 from .stage2_centres import translations_after_rotation
@@ -85,6 +93,8 @@ class Trainer:
         no_prior = [n for n in self.rig.others if prior is None or n not in prior]
         self.from_positions = no_prior if self.positions else []
         self.unplaced = [n for n in no_prior if n not in self.from_positions]
+        self.hand_eye: dict[str, dict] = {}  # per camera placed by hand_eye.py after stage 2: its fit
+        self.hand_eye_seconds = 0.0
         self.reference_in_base: np.ndarray | None = None  # R_{ref <- base} stage 2 measured (positions only)
         if self.from_positions:
             self._place_from_positions(OPTICAL_IN_BASE)
@@ -226,7 +236,10 @@ class Trainer:
         """Per non-reference camera where its translation started (for report.json), and the
         reference camera's orientation in the vehicle frame where stage 2 measured it."""
         out: dict = {n: 'cameras.<name>.position' if n in self.from_positions else
+                     'hand-eye after stage 2 (from zero)' if n in self.hand_eye else
                      'zero (no prior, no position)' if n in self.unplaced else 'prior' for n in self.rig.others}
+        if self.hand_eye:
+            out['hand_eye'] = {**self.hand_eye, 'seconds': round(self.hand_eye_seconds, 2)}
         if self.reference_in_base is not None:
             out['reference_in_base'] = np.round(self.reference_in_base, 6).tolist()
         return out
@@ -237,8 +250,10 @@ class Trainer:
             return (f'translations of {", ".join(self.from_positions)} from cameras.<name>.position '
                     '(the reference camera\'s orientation measured after stage 2)')
         if self.unplaced:
+            placing = ('; after stage 2 the turns place them along the direction of travel (hand-eye), the '
+                       'sideways offset and height travel' if self.cfg.train.hand_eye else '')
             return (f'no prior and no cameras.<name>.position for {", ".join(self.unplaced)}: translations start at '
-                    f'zero and travel at {self.cfg.train.travel_lr_factor:g}x the rate in stage 3; half a metre '
+                    f'zero{placing} at {self.cfg.train.travel_lr_factor:g}x the rate in stage 3; half a metre '
                     'arrives, metres across small overlaps may not: give the positions (README)')
         return ''
 
@@ -250,6 +265,34 @@ class Trainer:
             t = translations_from_positions(rig.rotations(), self.positions, rig.names, rig.reference, R_ref_base)
             for n in self.from_positions:
                 rig.translation[rig.others.index(n)] = t[rig.names.index(n)].to(rig.translation)
+
+    def _place_by_hand_eye(self) -> None:
+        """Translations no start gives, from how each camera moves as the vehicle turns (after
+        stage 2, at its rotations; hand_eye.py). Directions the turns leave open stay at zero."""
+        st2, rig, ref = self.stage2, self.rig, self.model.ref_index
+        if float(st2.odometry_yaw.square().sum().sqrt()) < MIN_TURN_RAD:
+            return
+        if self.notify is not None:
+            self.notify('hand-eye: tracking corners to place the cameras without a translation start')
+        axis = turn_axis(st2.motion[:, ref, :, :3, :3], st2.odometry_yaw).cpu().numpy()
+        with torch.no_grad():
+            R = rig.rotations().detach().double().cpu().numpy()
+            t = np.zeros((len(rig.names), 3))
+            for k, n in enumerate(rig.others):
+                t[rig.names.index(n)] = rig.translation[k].detach().double().cpu().numpy()
+        began = time.perf_counter()
+        rows = [rig.names.index(n) for n in self.unplaced]
+        fits = fit_from_samples(self.source, R, t, axis, ref, rows,
+                                gather=self.dist.gather_rows if self.dist.enabled else None)
+        for i, f in fits.items():
+            n = rig.names[i]
+            centre = f.centre(R[i])
+            with torch.no_grad():  # the rig keeps stage 2's rotation; the fit's centre is what moves
+                rig.translation[rig.others.index(n)] = torch.from_numpy(-R[i] @ centre).to(rig.translation)
+            self.hand_eye[n] = {'centre_m': np.round(centre, 4).tolist(),
+                                'centre_std_m': np.round(f.centre_std_m, 4).tolist(),
+                                'held_directions': np.round(f.held.T, 3).tolist(), 'pairs': f.pairs}
+        self.hand_eye_seconds = time.perf_counter() - began
 
     def _centres_after_stage_2(self, names: list[str], rule: str) -> None:
         """After stage 2, which trains the rotations alone: the start's camera centres of ``names``
@@ -302,6 +345,8 @@ class Trainer:
             self._centres_after_stage_2(placed, self.cfg.train.stage2_keep)
             if self.cfg.train.stage2_check and self.cfg.train.stage2_guard and start is not None:
                 self._check_stage_2(start)
+            if self.unplaced and self.cfg.train.hand_eye and self.stage2.motion is not None:
+                self._place_by_hand_eye()
             # Stage 2 never keeps its own translations: the least-squares translations it optimises
             # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the
             # rotations. (A stage-1 fine-tune's last check leaves its ego-motion to stage 2.)
