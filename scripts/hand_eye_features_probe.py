@@ -21,7 +21,7 @@ from sesc_ros.calibrate import ground_truth_for, ingest_bag
 from sesc_ros.config import load_config
 from sesc_ros.method import hand_eye
 from sesc_ros.method.feature_motion import FeatureMotions, sample_motions
-from sesc_ros.method.hand_eye import _rotation, solve_rig
+from sesc_ros.method.hand_eye import rodrigues, solve_rig
 from sesc_ros.method.rotation_stage import signed_yaw
 from sesc_ros.outputs.groundtruth import read_ground_truth
 
@@ -73,8 +73,8 @@ def main() -> None:
         R_X = E[:, :3, :3].copy()
         for i in others:
             w = rng.normal(size=3)
-            R_X[i] = _rotation(w * np.radians(turn) / np.linalg.norm(w)) @ R_X[i]
-        R_ref = np.stack([[_rotation(up * y) for y in ys] for ys in yaw])  # (M, 2, 3, 3)
+            R_X[i] = rodrigues(w * np.radians(turn) / np.linalg.norm(w)) @ R_X[i]
+        R_ref = np.stack([[rodrigues(up * y) for y in ys] for ys in yaw])  # (M, 2, 3, 3)
         rotations = np.einsum('nij,mkjl,nol->mnkio', R_X, R_ref, R_X)
         t0 = time.perf_counter()
         motions = sample_motions(samples, rotations)
@@ -95,7 +95,7 @@ def main() -> None:
             if f is None:
                 print(f'{names[i]:12s} not solved')
                 continue
-            R_new = _rotation(f.rotation_correction) @ R_X[i]
+            R_new = rodrigues(f.rotation_correction) @ R_X[i]
             p = f.centre(R_X[i])
             rot_before = np.degrees(np.linalg.norm(_log(R_X[i] @ E[i, :3, :3].T)))
             rot_err = np.degrees(np.linalg.norm(_log(R_new @ E[i, :3, :3].T)))

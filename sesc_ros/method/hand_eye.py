@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import torch
 
@@ -44,13 +45,9 @@ def _skew(v: np.ndarray) -> np.ndarray:
                      np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
-def _rotation(w: np.ndarray) -> np.ndarray:
-    """Rodrigues: axis-angle (3,) -> (3, 3)."""
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = _skew(w / angle)
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+def rodrigues(w: np.ndarray) -> np.ndarray:
+    """Axis-angle (3,) -> rotation matrix (3, 3)."""
+    return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
 
 
 @dataclass(frozen=True)
@@ -67,7 +64,7 @@ class HandEyeFit:
 
     def centre(self, R_X: np.ndarray) -> np.ndarray:
         """The camera's centre (3,) in the reference frame, for the rotation ``R_X`` it was fitted at."""
-        return -(_rotation(self.rotation_correction) @ R_X).T @ self.translation
+        return -(rodrigues(self.rotation_correction) @ R_X).T @ self.translation
 
 
 def _rows(R_X: np.ndarray, R_c: np.ndarray, u_c: np.ndarray, t_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,7 +100,7 @@ def solve_camera(R_X: np.ndarray, t_start: np.ndarray, R_c: np.ndarray, u_c: np.
     r = (A @ x[:, None])[..., 0] - b
     norms = np.linalg.norm(r, axis=-1)
     cov = np.linalg.inv(H_data + _prior(H_data, hold_sigma_m=PRIOR_SIGMA_M)[0])
-    R_new = _rotation(x[3:]) @ R_X
+    R_new = rodrigues(x[3:]) @ R_X
     centre_cov = R_new.T @ cov[:3, :3] @ R_new
     return HandEyeFit(x[:3], x[3:], np.sqrt(np.clip(np.diag(centre_cov), 0, None)),
                       R_new.T @ held, len(A), float(np.sqrt(np.sum(w * norms ** 2) / w.sum() / 2)))
@@ -144,7 +141,7 @@ def pair_rotations(R_X: np.ndarray, axis: np.ndarray, yaw: np.ndarray) -> np.nda
     """Each camera's rotation over each pair (M, N, 2, 3, 3) for a rigid rig turning about the
     reference camera's ``axis`` (its turn axis, stage 2's) by the odometry's signed ``yaw`` (M, 2):
     ``R_c = R_X exp(yaw axis) R_X^T``."""
-    R_ref = np.stack([[_rotation(axis * y) for y in ys] for ys in yaw]).reshape(*yaw.shape, 3, 3)
+    R_ref = np.stack([[rodrigues(axis * y) for y in ys] for ys in yaw]).reshape(*yaw.shape, 3, 3)
     return np.einsum('nij,mkjl,nol->mnkio', R_X, R_ref, R_X)
 
 
