@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 
+from sesc_ros.bench.step import single_stage_trainer
 from sesc_ros.calibrate import ingest_bag
-from sesc_ros.config import StageConfig, load_config
+from sesc_ros.config import load_config
 from sesc_ros.method.curriculum import STAGE_NAMES
-from sesc_ros.method.trainer import Trainer
 
 
 def main() -> None:
@@ -30,16 +29,8 @@ def main() -> None:
     args = ap.parse_args()
     cfg = load_config(args.config)
     ing = ingest_bag(args.bag, cfg, progress=False)
-    names = [c.name for c in ing.cfg.cameras]
     for stage in args.stages:
-        given = ing.cfg.train.stages.get(stage) or StageConfig(stage)
-        stages = {**ing.cfg.train.stages, stage: replace(given, steps=given.steps or 1)}
-        train = replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage], checkpoint_every=0,
-                        stage2_guard=False, stages=stages, uncertainty_samples=0)
-        trainer = Trainer(replace(ing.cfg, train=train), names, ing.samples, prior=ing.cams.prior_extrinsics())
-        total = args.warm + args.steps + 2  # the stage must not end inside the clock
-        trainer.stages[0] = replace(trainer.stages[0], settings=replace(trainer.stages[0].settings, steps=total,
-                                                                        tol_deg=0, tol_m=0))
+        trainer = single_stage_trainer(ing, stage, args.warm + args.steps + 2)  # no end inside the clock
         for _ in range(args.warm):
             trainer.step()
         t0 = time.perf_counter()

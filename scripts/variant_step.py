@@ -14,25 +14,19 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import fields, replace
 
+from sesc_ros.bench.step import single_stage_trainer
 from sesc_ros.calibrate import ingest_bag
-from sesc_ros.config import StageConfig, load_config
+from sesc_ros.config import load_config
 from sesc_ros.method.curriculum import STAGE_NAMES
-from sesc_ros.method.trainer import Trainer
 
 
-def _settings(spec: str) -> tuple[str, dict]:
+def _settings(spec: str, config: str, stage: str) -> tuple[str, dict]:
+    """A variant's name and its stage settings, typed by the config's own override parser."""
     name, _, body = spec.partition(':')
-    types = {f.name: f.type for f in fields(StageConfig)}
-    changes = {}
-    for item in filter(None, body.split(',')):
-        key, _, value = item.partition('=')
-        if key not in types:
-            raise SystemExit(f'--variant {spec}: {key!r} is not a stage setting ({", ".join(types)})')
-        changes[key] = int(value) if types[key] in ('int', int) else float(value) if types[key] in ('float', float) \
-            else value
-    return name, changes
+    items = [item.partition('=') for item in filter(None, body.split(','))]
+    cfg = load_config(config, [f'train.stages.{stage}.{key}={value}' for key, _, value in items])
+    return name, {key: getattr(cfg.train.stages[stage], key) for key, _, _ in items}
 
 
 def main() -> None:
@@ -45,18 +39,10 @@ def main() -> None:
     ap.add_argument('--steps', type=int, default=15)
     args = ap.parse_args()
     ing = ingest_bag(args.bag, load_config(args.config), progress=False)
-    names = [c.name for c in ing.cfg.cameras]
     trainers = {}
     for spec in args.variant:
-        name, changes = _settings(spec)
-        given = ing.cfg.train.stages.get(args.stage) or StageConfig(args.stage)
-        stages = {**ing.cfg.train.stages, args.stage: replace(given, steps=given.steps or 1, **changes)}
-        train = replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != args.stage], checkpoint_every=0,
-                        stage2_guard=False, stages=stages, uncertainty_samples=0)
-        trainer = Trainer(replace(ing.cfg, train=train), names, ing.samples, prior=ing.cams.prior_extrinsics())
-        # the stage never ends while it is timed
-        trainer.stages[0] = replace(trainer.stages[0], settings=replace(trainer.stages[0].settings, steps=10**6,
-                                                                       tol_deg=0.0, tol_m=0.0))
+        name, changes = _settings(spec, args.config, args.stage)
+        trainer = single_stage_trainer(ing, args.stage, 10**6, **changes)  # never ends while it is timed
         trainer.fill_caches()
         for _ in range(5):
             trainer.step()

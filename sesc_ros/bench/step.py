@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import torch
 
-from ..calibrate import ingest_bag
+from ..calibrate import IngestedBag, ingest_bag
 from ..config import Config, StageConfig
+
+if TYPE_CHECKING:
+    from ..method.trainer import Trainer
 
 # record_function scopes of Trainer.step / SescModel (forward parts, losses, backward, optimiser)
 SCOPES = ('collate', 'forward.pose_net', 'forward.depth_net', 'loss.temporal', 'loss.spatial', 'loss.smooth',
@@ -37,27 +41,35 @@ def _profile(trainer, steps: int) -> dict:
             'op_calls_per_step': round(sum(e.count for e in events if e.key not in SCOPES) / steps)}
 
 
+def single_stage_trainer(ing: IngestedBag, stage: str, steps: int, **settings) -> Trainer:
+    """A trainer that runs ``stage`` alone for ``steps`` steps, from the bag's prior, with no
+    stage-end work (no checkpoints, stage-2 guard or final uncertainty) and no early stop: the set-up
+    of every step-time measurement. ``settings``: the stage's own (``train.stages.STAGE.KEY``)."""
+    from ..method.curriculum import STAGE_NAMES
+    from ..method.trainer import Trainer
+
+    given = ing.cfg.train.stages.get(stage) or StageConfig(stage)
+    # an explicit length: a stage that is off by default (polish) is built, a fine-tune not extended
+    stages = {**ing.cfg.train.stages, stage: replace(given, steps=given.steps or 1, **settings)}
+    train = replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage], checkpoint_every=0,
+                    stage2_guard=False, stage2_check=False, stages=stages, uncertainty_samples=0)
+    trainer = Trainer(replace(ing.cfg, train=train), [c.name for c in ing.cfg.cameras], ing.samples,
+                      prior=ing.cams.prior_extrinsics())
+    trainer.stages[0] = replace(trainer.stages[0], settings=replace(trainer.stages[0].settings, steps=steps,
+                                                                    tol_deg=0.0, tol_m=0.0))
+    return trainer
+
+
 def bench_step(bag: str, cfg: Config, steps: int = 25, profile: bool = False, warm: bool = False) -> dict:
     """Trainer step time per stage on a bag's samples (stage 2 is one full-batch step over all);
     ``warm``: with the per-sample caches filled first."""
     from ..method.curriculum import STAGE_NAMES
-    from ..method.trainer import Trainer
 
     ing = ingest_bag(bag, cfg, progress=False)
     names = [c.name for c in ing.cfg.cameras]
     out: dict = {}
     for stage in STAGE_NAMES:
-        given = ing.cfg.train.stages.get(stage) or StageConfig(stage)
-        # an explicit length: a stage that is off by default (polish) is built, a fine-tune not extended
-        stages = {**ing.cfg.train.stages, stage: replace(given, steps=given.steps or 1)}
-        run_cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage],
-                                                 checkpoint_every=0, stage2_guard=False, stage2_check=False,
-                                                 stages=stages, uncertainty_samples=0))  # no stage-end work
-        trainer = Trainer(run_cfg, names, ing.samples, prior=ing.cams.prior_extrinsics())
-        extra = steps if profile else 0
-        trainer.stages[0] = replace(trainer.stages[0],
-                                    settings=replace(trainer.stages[0].settings, steps=steps + extra + 4, tol_deg=0,
-                                                     tol_m=0))
+        trainer = single_stage_trainer(ing, stage, steps + (steps if profile else 0) + 4)
         for _ in range(3):  # warm-up (first-step allocations, stage 2's ego-motion cache)
             trainer.step()
         if warm:
