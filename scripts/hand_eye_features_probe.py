@@ -21,16 +21,10 @@ from sesc_ros.calibrate import ground_truth_for, ingest_bag
 from sesc_ros.config import load_config
 from sesc_ros.method import hand_eye
 from sesc_ros.method.feature_motion import FeatureMotions, sample_motions
-from sesc_ros.method.hand_eye import rodrigues, solve_rig
+from sesc_ros.method.hand_eye import solve_rig
 from sesc_ros.method.rotation_stage import signed_yaw
 from sesc_ros.outputs.groundtruth import read_ground_truth
-
-
-def _log(R: np.ndarray) -> np.ndarray:
-    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
-    if angle < 1e-9:
-        return np.zeros(3)
-    return angle / (2 * np.sin(angle)) * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+from sesc_ros.transforms import rotation_matrix, rotation_vector
 
 
 def main() -> None:
@@ -62,7 +56,7 @@ def main() -> None:
             for j, dk in enumerate((-1, 1)):
                 true_P[m, i, j] = np.linalg.inv(T_wb[k + dk] @ T_bc) @ (T_wb[k] @ T_bc)
     yaw = np.array([signed_yaw(s, ref) for s in samples])               # (M, 2)
-    rv = np.stack([[_log(true_P[m, ref, j, :3, :3]) for j in range(2)] for m in range(len(samples))])
+    rv = np.stack([[rotation_vector(true_P[m, ref, j, :3, :3]) for j in range(2)] for m in range(len(samples))])
     up = (rv * yaw[..., None]).sum((0, 1))
     up /= np.linalg.norm(up)
     print(f'reference vertical {np.round(up, 4)}; gain {np.sum(rv @ up * yaw) / np.sum(yaw * yaw):.4f}')
@@ -73,8 +67,8 @@ def main() -> None:
         R_X = E[:, :3, :3].copy()
         for i in others:
             w = rng.normal(size=3)
-            R_X[i] = rodrigues(w * np.radians(turn) / np.linalg.norm(w)) @ R_X[i]
-        R_ref = np.stack([[rodrigues(up * y) for y in ys] for ys in yaw])  # (M, 2, 3, 3)
+            R_X[i] = rotation_matrix(w * np.radians(turn) / np.linalg.norm(w)) @ R_X[i]
+        R_ref = np.stack([[rotation_matrix(up * y) for y in ys] for ys in yaw])  # (M, 2, 3, 3)
         rotations = np.einsum('nij,mkjl,nol->mnkio', R_X, R_ref, R_X)
         t0 = time.perf_counter()
         motions = sample_motions(samples, rotations)
@@ -95,10 +89,10 @@ def main() -> None:
             if f is None:
                 print(f'{names[i]:12s} not solved')
                 continue
-            R_new = rodrigues(f.rotation_correction) @ R_X[i]
+            R_new = rotation_matrix(f.rotation_correction) @ R_X[i]
             p = f.centre(R_X[i])
-            rot_before = np.degrees(np.linalg.norm(_log(R_X[i] @ E[i, :3, :3].T)))
-            rot_err = np.degrees(np.linalg.norm(_log(R_new @ E[i, :3, :3].T)))
+            rot_before = np.degrees(np.linalg.norm(rotation_vector(R_X[i] @ E[i, :3, :3].T)))
+            rot_err = np.degrees(np.linalg.norm(rotation_vector(R_new @ E[i, :3, :3].T)))
             print(f'{names[i]:12s} centre {np.round(p, 2)} true {np.round(p_true, 2)} err {np.round(p - p_true, 2)} '
                   f'held {f.held.shape[1]}; std {np.round(f.centre_std_m, 3)}; '
                   f'rotation {rot_before:.2f} -> {rot_err:.2f} deg; rms {f.residual_rms:.4f}')

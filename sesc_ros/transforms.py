@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 
@@ -67,19 +68,17 @@ def rotation_angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
 
 def rotation_vector(R: np.ndarray) -> np.ndarray:
     """The axis times the angle (rad) of a rotation matrix (its logarithm; angles below pi)."""
-    q = quaternion_from_matrix(R)  # w >= 0: the angle is at most pi
-    s = float(np.linalg.norm(q[:3]))
-    if s < 1e-12:
-        return 2.0 * q[:3]
-    return q[:3] / s * 2.0 * math.atan2(s, q[3])
+    return cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0][:, 0]
+
+
+def rotation_matrix(r: np.ndarray) -> np.ndarray:
+    """The rotation matrix of an axis times an angle (rad): the inverse of ``rotation_vector``."""
+    return cv2.Rodrigues(np.asarray(r, dtype=np.float64).reshape(3, 1))[0]
 
 
 def small_perturbation(rng: np.random.Generator, deg: float, metres: float) -> np.ndarray:
     """A random rigid transform with a rotation of ``deg`` and a translation of ``metres``."""
     axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    a = math.radians(deg)
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    R = np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+    R = rotation_matrix(axis / np.linalg.norm(axis) * math.radians(deg))
     d = rng.normal(size=3)
     return transform(R, d / np.linalg.norm(d) * metres)

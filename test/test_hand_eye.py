@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from sesc_ros.method.feature_motion import FeatureMotions, pair_direction
-from sesc_ros.method.hand_eye import pair_rotations, rodrigues, solve_rig
+from sesc_ros.method.hand_eye import pair_rotations, solve_rig
+from sesc_ros.transforms import rotation_matrix
 
 DOWN = np.array([0.0, 1.0, 0.0])  # the reference's turn axis (an upright forward camera)
 
@@ -16,7 +17,7 @@ def _drive(rng, samples: int, max_yaw: float) -> tuple[np.ndarray, np.ndarray, n
     and the distances (M, 2)."""
     turn = rng.uniform(-max_yaw, max_yaw, size=(samples, 2)) * np.array([-1.0, 1.0])
     d = rng.uniform(0.8, 1.2, size=(samples, 2))
-    R_w = np.stack([[rodrigues(DOWN * a) for a in row] for row in turn])     # world <- ref@k
+    R_w = np.stack([[rotation_matrix(DOWN * a) for a in row] for row in turn])     # world <- ref@k
     p = np.stack([np.sin(turn / 2), np.zeros_like(turn), np.cos(turn / 2)], -1) * d[..., None]
     p[:, 0] *= -1.0                                                          # t-1 lies behind
     R = R_w.transpose(0, 1, 3, 2)
@@ -40,7 +41,7 @@ def _rig_motions(rng, X: np.ndarray, R_ref: np.ndarray, t_ref: np.ndarray, noise
 def _camera(yaw_deg: float, centre: np.ndarray) -> np.ndarray:
     """T_{cam <- ref} of a camera turned ``yaw_deg`` about the down axis, centred at ``centre``."""
     X = np.eye(4)
-    X[:3, :3] = rodrigues(DOWN * np.radians(yaw_deg))
+    X[:3, :3] = rotation_matrix(DOWN * np.radians(yaw_deg))
     X[:3, 3] = -X[:3, :3] @ centre
     return X
 
@@ -54,7 +55,7 @@ def test_a_rear_camera_is_placed_along_the_direction_of_travel_by_the_turns():
     X = _camera(128.0, centre)
     R_ref, t_ref, dist = _drive(rng, 200, 0.05)
     motions = _rig_motions(rng, X, R_ref, t_ref, noise_deg=0.5)
-    R_X = np.stack([np.eye(3), rodrigues(np.radians(1.0) * np.array([0.6, 0.0, 0.8])) @ X[:3, :3]])
+    R_X = np.stack([np.eye(3), rotation_matrix(np.radians(1.0) * np.array([0.6, 0.0, 0.8])) @ X[:3, :3]])
     fit = solve_rig(R_X, np.zeros((2, 3)), motions, dist, 0, [1])[1]
     c = fit.centre(R_X[1])
     assert abs(c[2] - centre[2]) < 0.1, c
@@ -76,11 +77,12 @@ def test_without_turns_nothing_is_placed():
 
 def test_pair_rotations_turn_the_reference_turn_into_each_camera():
     """A camera facing backward sees the reference's turn about its own (flipped) axes."""
-    R_X = np.stack([np.eye(3), rodrigues(DOWN * np.pi)])
+    R_X = np.stack([np.eye(3), rotation_matrix(DOWN * np.pi)])
     R = pair_rotations(R_X, DOWN, np.array([[-0.1, 0.2]]))
-    assert np.allclose(R[0, 0, 1], rodrigues(DOWN * 0.2))
-    assert np.allclose(R[0, 1, 1], R_X[1] @ rodrigues(DOWN * 0.2) @ R_X[1].T)
-    assert np.allclose(R[0, 1, 0], rodrigues(DOWN * -0.1), atol=1e-12)  # a turn about the axis survives a half turn
+    assert np.allclose(R[0, 0, 1], rotation_matrix(DOWN * 0.2))
+    assert np.allclose(R[0, 1, 1], R_X[1] @ rotation_matrix(DOWN * 0.2) @ R_X[1].T)
+    # a turn about the axis itself survives the camera's half turn about it
+    assert np.allclose(R[0, 1, 0], rotation_matrix(DOWN * -0.1), atol=1e-12)
 
 
 @pytest.mark.parametrize('camera', [0, 1])

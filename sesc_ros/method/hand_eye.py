@@ -19,11 +19,11 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 import torch
 
 from ..sample import Sample
+from ..transforms import rotation_matrix
 from .feature_motion import FeatureMotions, sample_motions
 from .rotation_stage import signed_yaw
 
@@ -45,11 +45,6 @@ def _skew(v: np.ndarray) -> np.ndarray:
                      np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
-def rodrigues(w: np.ndarray) -> np.ndarray:
-    """Axis-angle (3,) -> rotation matrix (3, 3)."""
-    return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
-
-
 @dataclass(frozen=True)
 class HandEyeFit:
     """One camera's hand-eye solution: t of T_cam<-ref, the rotation correction, and their
@@ -64,7 +59,7 @@ class HandEyeFit:
 
     def centre(self, R_X: np.ndarray) -> np.ndarray:
         """The camera's centre (3,) in the reference frame, for the rotation ``R_X`` it was fitted at."""
-        return -(rodrigues(self.rotation_correction) @ R_X).T @ self.translation
+        return -(rotation_matrix(self.rotation_correction) @ R_X).T @ self.translation
 
 
 def _rows(R_X: np.ndarray, R_c: np.ndarray, u_c: np.ndarray, t_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -100,7 +95,7 @@ def solve_camera(R_X: np.ndarray, t_start: np.ndarray, R_c: np.ndarray, u_c: np.
     r = (A @ x[:, None])[..., 0] - b
     norms = np.linalg.norm(r, axis=-1)
     cov = np.linalg.inv(H_data + _prior(H_data, hold_sigma_m=PRIOR_SIGMA_M)[0])
-    R_new = rodrigues(x[3:]) @ R_X
+    R_new = rotation_matrix(x[3:]) @ R_X
     centre_cov = R_new.T @ cov[:3, :3] @ R_new
     return HandEyeFit(x[:3], x[3:], np.sqrt(np.clip(np.diag(centre_cov), 0, None)),
                       R_new.T @ held, len(A), float(np.sqrt(np.sum(w * norms ** 2) / w.sum() / 2)))
@@ -141,7 +136,7 @@ def pair_rotations(R_X: np.ndarray, axis: np.ndarray, yaw: np.ndarray) -> np.nda
     """Each camera's rotation over each pair (M, N, 2, 3, 3) for a rigid rig turning about the
     reference camera's ``axis`` (its turn axis, stage 2's) by the odometry's signed ``yaw`` (M, 2):
     ``R_c = R_X exp(yaw axis) R_X^T``."""
-    R_ref = np.stack([[rodrigues(axis * y) for y in ys] for ys in yaw]).reshape(*yaw.shape, 3, 3)
+    R_ref = np.stack([[rotation_matrix(axis * y) for y in ys] for ys in yaw]).reshape(*yaw.shape, 3, 3)
     return np.einsum('nij,mkjl,nol->mnkio', R_X, R_ref, R_X)
 
 
