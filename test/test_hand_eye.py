@@ -145,3 +145,18 @@ def test_the_trainer_places_a_rear_camera_from_zero_after_stage_2(tmp_path):
     print('centre', np.round(centre, 3), 'true', np.round(true, 3), tr.hand_eye)
     assert abs(centre[2] - true[2]) < 0.5, (centre, true)
     assert tr.translation_starts()['back'].startswith('hand-eye')
+
+
+def test_a_rank_without_samples_still_joins_the_others():
+    """In a torchrun job every rank gathers the others' rows, one that holds no moving sample too
+    (else the others wait for it forever); alone it places nothing."""
+    from sesc_ros.method.hand_eye import fit_from_samples
+
+    calls = []
+
+    def gather(x):
+        calls.append(tuple(x.shape))
+        return x
+
+    fits = fit_from_samples([], np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)), DOWN, 0, [1], gather=gather)
+    assert fits == {} and len(calls) == 4 and all(shape[0] == 0 for shape in calls)

@@ -124,7 +124,7 @@ def sample_motions(samples: Sequence[Sample], rotations: np.ndarray, seed: int =
     """The feature motions of ``samples`` (their frames t-1, t, t+1 at the training resolution)
     with each camera's rotation over each pair given (M, N, 2, 3, 3), P = T_{cam@k <- cam@t}."""
     rng = np.random.default_rng(seed)
-    n = samples[0].images.shape[0] if samples else 0
+    n = rotations.shape[1]
     t = np.zeros((len(samples), n, 2, 3))
     valid = np.zeros((len(samples), n, 2), dtype=bool)
     for m, s in enumerate(samples):

@@ -136,7 +136,7 @@ def pair_rotations(R_X: np.ndarray, axis: np.ndarray, yaw: np.ndarray) -> np.nda
     """Each camera's rotation over each pair (M, N, 2, 3, 3) for a rigid rig turning about the
     reference camera's ``axis`` (its turn axis, stage 2's) by the odometry's signed ``yaw`` (M, 2):
     ``R_c = R_X exp(yaw axis) R_X^T``."""
-    R_ref = np.stack([[rotation_matrix(axis * y) for y in ys] for ys in yaw]).reshape(*yaw.shape, 3, 3)
+    R_ref = np.array([[rotation_matrix(axis * y) for y in ys] for ys in yaw]).reshape(*yaw.shape, 3, 3)
     return np.einsum('nij,mkjl,nol->mnkio', R_X, R_ref, R_X)
 
 
@@ -145,18 +145,15 @@ def fit_from_samples(samples: Sequence[Sample], R_X: np.ndarray, t_start: np.nda
                      gather: Callable[[torch.Tensor], torch.Tensor] | None = None) -> dict[int, HandEyeFit]:
     """The hand-eye fit of ``cameras`` from up to ``max_samples`` evenly spread samples: their
     tracked corners' directions at the rotations the odometry's yaw gives (feature_motion.py).
-    ``gather`` joins the rows of every torchrun rank, so that each solves the same equations."""
-    if not samples:
-        return {}
+    ``gather`` joins the rows of every torchrun rank, so that each solves the same equations
+    (every rank calls it, one without samples too)."""
     idx = np.unique(np.linspace(0, len(samples) - 1, min(max_samples, len(samples))).round().astype(int))
-    chosen = [samples[int(i)] for i in idx if abs(samples[int(i)].speed) > 0]
-    if not chosen:
-        return {}
-    yaw = np.array([signed_yaw(s, ref_index) for s in chosen])
+    chosen = [samples[int(i)] for i in idx if len(samples) and abs(samples[int(i)].speed) > 0]
+    yaw = np.array([signed_yaw(s, ref_index) for s in chosen]).reshape(-1, 2)
     motions = sample_motions(chosen, pair_rotations(R_X, axis / max(np.linalg.norm(axis), 1e-12), yaw))
-    dist = np.stack([s.dist[ref_index] for s in chosen]).astype(np.float64)
+    dist = np.array([s.dist[ref_index] for s in chosen], dtype=np.float64).reshape(-1, 2)
     if gather is not None:
-        R, t, ok, dist = (gather(torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64))).numpy()
+        R, t, ok, dist = (gather(torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64))).cpu().numpy()
                           for a in (motions.R, motions.t, motions.valid, dist))
         motions = FeatureMotions(R, t, ok > 0.5)
     return solve_rig(R_X, t_start, motions, dist, ref_index, cameras)
