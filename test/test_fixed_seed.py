@@ -34,9 +34,11 @@ from fixed_seed import REFERENCE, sample_bag_run, tiny_run
 # 3.3e-5 (shipped networks); tiny rig 4.3e-3 on the machine that recorded it and, on session 15's
 # machine, 4.4 % of its small pose-consistency translation term in stage 4 (0.117 against 0.122 of a
 # total above 1) and 4e-4 of the left camera's extrinsics: untrained random-texture nets whose
-# stage-2 ego-motion amplifies it. A wrong term is off by far more.
+# stage-2 ego-motion amplifies it. A wrong term is off by far more. Session 19's machine (another
+# AMD EPYC) ended the sample bag's back_left 1.9e-4 m off in t_y, with this session's code and with
+# the code of 991296e alike (the same value to the last digit): the CPU's, not a change's.
 REL_SAMPLE_BAG, REL_TINY = 2e-4, 2e-2
-ATOL_E_SAMPLE_BAG, ATOL_E_TINY = 1e-4, 2e-3
+ATOL_E_SAMPLE_BAG, ATOL_E_TINY = 5e-4, 2e-3
 
 
 def _compare(got: dict, want: dict, rel: float, atol_E: float) -> None:

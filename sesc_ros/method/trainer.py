@@ -270,8 +270,8 @@ class Trainer:
         """Translations no start gives, from how each camera moves as the vehicle turns (after
         stage 2, at its rotations; hand_eye.py). Directions the turns leave open stay at zero."""
         st2, rig, ref = self.stage2, self.rig, self.model.ref_index
-        if float(st2.odometry_yaw.square().sum().sqrt()) < MIN_TURN_RAD:
-            return
+        if st2.odometry_yaw is None or float(st2.odometry_yaw.square().sum().sqrt()) < MIN_TURN_RAD:
+            return  # no odometry turn to read the rotations from (or none worth it)
         if self.notify is not None:
             self.notify('hand-eye: tracking corners to place the cameras without a translation start')
         axis = turn_axis(st2.motion[:, ref, :, :3, :3], st2.odometry_yaw).cpu().numpy()
