@@ -15,13 +15,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from sesc_ros.bench.scale import _base_poses
+from sesc_ros.bench.scale import true_camera_motion
 from sesc_ros.calibrate import ground_truth_for, ingest_bag
 from sesc_ros.config import load_config
 from sesc_ros.method import hand_eye
 from sesc_ros.method.feature_motion import FeatureMotions, sample_motions
-from sesc_ros.method.hand_eye import solve_rig
+from sesc_ros.method.hand_eye import pair_rotations, solve_rig
+from sesc_ros.method.losses.pose_consistency import turn_axis
 from sesc_ros.method.rotation_stage import signed_yaw
 from sesc_ros.outputs.groundtruth import read_ground_truth
 from sesc_ros.transforms import rotation_matrix, rotation_vector
@@ -41,25 +43,16 @@ def main() -> None:
         hand_eye.PRIOR_SIGMA_DEG = 1e-4
     cfg = load_config(args.config, ['ingest.use_prior=false'])
     ing = ingest_bag(bag, cfg, progress=False)
-    gt = ground_truth_for(read_ground_truth(bag / 'ground_truth.yaml'), ing.cams).extrinsics()
+    truth = read_ground_truth(bag / 'ground_truth.yaml')
+    gt = ground_truth_for(truth, ing.cams).extrinsics()
     names = [c.name for c in ing.cfg.cameras]
     ref = names.index(ing.cfg.reference_name)
     samples = ing.samples[::args.every]
     E = np.stack([gt[n] for n in names])
-    truth = read_ground_truth(bag / 'ground_truth.yaml')
-    stamps, T_wb = _base_poses(bag)
-    true_P = np.zeros((len(samples), len(names), 2, 4, 4))
-    for m, s in enumerate(samples):
-        k = int(np.clip(np.argmin(np.abs(stamps - s.stamp_ns)), 1, len(stamps) - 2))
-        for i, n in enumerate(names):
-            T_bc = truth.camera(n).T_base_cam
-            for j, dk in enumerate((-1, 1)):
-                true_P[m, i, j] = np.linalg.inv(T_wb[k + dk] @ T_bc) @ (T_wb[k] @ T_bc)
+    true_P = true_camera_motion(bag, samples, {n: truth.camera(n).T_base_cam for n in names}, names)
     yaw = np.array([signed_yaw(s, ref) for s in samples])               # (M, 2)
-    rv = np.stack([[rotation_vector(true_P[m, ref, j, :3, :3]) for j in range(2)] for m in range(len(samples))])
-    up = (rv * yaw[..., None]).sum((0, 1))
-    up /= np.linalg.norm(up)
-    print(f'reference vertical {np.round(up, 4)}; gain {np.sum(rv @ up * yaw) / np.sum(yaw * yaw):.4f}')
+    axis = turn_axis(torch.from_numpy(true_P[:, ref, :, :3, :3]), torch.from_numpy(yaw)).numpy()
+    print(f'reference turn axis {np.round(axis / np.linalg.norm(axis), 4)}; gain {np.linalg.norm(axis):.4f}')
     dist = np.stack([s.dist[ref] for s in samples])
     others = [i for i in range(len(names)) if i != ref]
     rng = np.random.default_rng(0)
@@ -68,10 +61,8 @@ def main() -> None:
         for i in others:
             w = rng.normal(size=3)
             R_X[i] = rotation_matrix(w * np.radians(turn) / np.linalg.norm(w)) @ R_X[i]
-        R_ref = np.stack([[rotation_matrix(up * y) for y in ys] for ys in yaw])  # (M, 2, 3, 3)
-        rotations = np.einsum('nij,mkjl,nol->mnkio', R_X, R_ref, R_X)
         t0 = time.perf_counter()
-        motions = sample_motions(samples, rotations)
+        motions = sample_motions(samples, pair_rotations(R_X, axis / np.linalg.norm(axis), yaw))
         if args.true_motion:
             u = true_P[..., :3, 3] / np.linalg.norm(true_P[..., :3, 3], axis=-1, keepdims=True)
             motions = FeatureMotions(true_P[..., :3, :3], u, np.ones(u.shape[:3], dtype=bool))

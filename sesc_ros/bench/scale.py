@@ -26,7 +26,7 @@ from ..method.geometry import matrix_to_axis_angle
 from ..method.losses.view_synthesis import temporal_loss
 from ..method.trainer import Trainer
 from ..outputs.groundtruth import GroundTruth, read_ground_truth
-from ..sample import Batch, collate
+from ..sample import Batch, Sample, collate
 
 SCALES = (0.92, 0.94, 0.96, 0.98, 1.0, 1.02, 1.04, 1.06, 1.08)
 
@@ -39,6 +39,21 @@ def _base_poses(bag: Path) -> tuple[np.ndarray, np.ndarray]:
     T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
     T[:, 0, 3], T[:, 1, 3] = rows[:, 1], rows[:, 2]
     return rows[:, 0].astype(np.int64), T
+
+
+def true_camera_motion(bag: Path, samples: list[Sample], T_base_cam: dict[str, np.ndarray],
+                       names: list[str]) -> np.ndarray:
+    """(M, N, 2, 4, 4) every camera's true ``T_{cam@k <- cam@t}``, k = t-1, t+1, at each sample's
+    stamp (the nearest frame of trajectory.csv)."""
+    stamps, T_wb = _base_poses(bag)
+    out = np.zeros((len(samples), len(names), 2, 4, 4))
+    for b, s in enumerate(samples):
+        k = int(np.clip(np.argmin(np.abs(stamps - s.stamp_ns)), 1, len(stamps) - 2))
+        for i, n in enumerate(names):
+            world_cam = T_wb[k] @ T_base_cam[n]
+            for j, dk in enumerate((-1, 1)):
+                out[b, i, j] = np.linalg.inv(T_wb[k + dk] @ T_base_cam[n]) @ world_cam
+    return out
 
 
 @dataclass
@@ -71,7 +86,6 @@ def simulated_truth(bag: str, cfg: Config, checkpoint: str | None = None, every:
     trainer.model.eval()
     gt = read_ground_truth(path / 'ground_truth.yaml')
     T_base_cam = {n: gt.camera(n).T_base_cam for n in names}
-    stamps, T_wb = _base_poses(path)
     depth_file = np.load(path / 'depth.npz')
     H, W = ing.cfg.model.height, ing.cfg.model.width
     samples = [s for s in ing.samples[::every] if abs(s.speed) > 1.0]
@@ -79,17 +93,13 @@ def simulated_truth(bag: str, cfg: Config, checkpoint: str | None = None, every:
         raise ValueError(f'{bag}: no moving samples')
     batch = collate(samples, trainer.device)
     B, N = batch.size
-    true_P = np.zeros((B, N, 2, 4, 4))
+    true_P = true_camera_motion(path, samples, T_base_cam, names)
     depth = np.zeros((B, N, 1, H, W), np.float32)
     for b, s in enumerate(samples):
         f = int(np.argmin(np.abs(depth_file['stamps_ns'].min(1) - s.stamp_ns)))
-        k = int(np.clip(np.argmin(np.abs(stamps - s.stamp_ns)), 1, len(stamps) - 2))
         for i, n in enumerate(names):
             d = cv2.resize(depth_file[n][f].astype(np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
             depth[b, i, 0] = np.where(d > 0, d, 1000.0)
-            world_cam = T_wb[k] @ T_base_cam[n]
-            for j, dk in enumerate((-1, 1)):
-                true_P[b, i, j] = np.linalg.inv(T_wb[k + dk] @ T_base_cam[n]) @ world_cam
     return SimulatedTruth(trainer, names, batch, torch.from_numpy(true_P).float().to(trainer.device),
                           torch.from_numpy(depth).to(trainer.device), gt)
 

@@ -1,5 +1,5 @@
-"""Each camera's own ego-motion between two frames from tracked image corners (OpenCV's
-five-point essential matrix), independent of the networks.
+"""Each camera's own direction of travel between two frames from tracked image corners (OpenCV's
+corner detector and Lucas-Kanade tracker), at a rotation given, independent of the networks.
 
 The pose net is trained for the photometric loss, and a camera's small sideways slip in a turn is
 the part it gets least right (on the ddad6 drive from no prior its hand-eye lever arms came out at
@@ -20,18 +20,17 @@ from ..sample import Sample
 
 MAX_CORNERS = 400
 MIN_INLIERS = 20          # fewer RANSAC inliers than this: no motion for the pair
-RANSAC_PX = 0.6           # the essential matrix's inlier threshold [px] (LK tracks are sub-pixel)
+RANSAC_PX = 0.6           # a track's largest distance from its epipolar line [px] (LK tracks are sub-pixel)
 BACKTRACK_PX = 0.5        # a track whose reverse flow misses its start by more is dropped
 MIN_PARALLAX_PX = 0.8     # median track length below this: too little motion for a direction
 RANSAC_TRIALS = 128
 
 
 @dataclass(frozen=True)
-class PairMotion:
-    """One camera's motion between frames a and b: rotation and unit translation, both in camera
-    a's optical frame (``x_b = R x_a + t``), and how many tracks agreed with them."""
+class PairDirection:
+    """One camera's direction of travel from frame a to b: the unit translation in camera a's
+    optical frame (``x_b = R x_a + t``), and how many tracks agreed with it."""
 
-    R: np.ndarray   # (3, 3)
     t: np.ndarray   # (3,) unit
     inliers: int
 
@@ -64,13 +63,14 @@ def _depth_sign(R: np.ndarray, t: np.ndarray, xa: np.ndarray, xb: np.ndarray) ->
 
 
 def _epipolar_px(t: np.ndarray, rows: np.ndarray, Rxa: np.ndarray, f: float) -> np.ndarray:
-    """Each track's distance from its epipolar line in image b [px], for unit ``t``."""
-    line = np.cross(t[None], Rxa)
-    return np.abs(rows @ t) / np.maximum(np.linalg.norm(line[:, :2], axis=-1), 1e-12) * f
+    """Each track's distance from its epipolar line in image b [px]: (..., M) for unit
+    directions ``t`` (..., 3), tracks' equations ``rows`` and rotated rays ``Rxa`` (M, 3)."""
+    line = np.cross(t[..., None, :], Rxa)
+    return np.abs(np.einsum('mj,...j->...m', rows, t)) / np.maximum(np.linalg.norm(line[..., :2], axis=-1), 1e-12) * f
 
 
 def pair_direction(img_a: np.ndarray, img_b: np.ndarray, K: np.ndarray, R: np.ndarray,
-                   rng: np.random.Generator) -> PairMotion | None:
+                   rng: np.random.Generator) -> PairDirection | None:
     """The camera's direction of travel from frame a to b, given its rotation ``R`` (from the
     odometry's turn), or None where the tracks do not determine it.
 
@@ -93,9 +93,7 @@ def pair_direction(img_a: np.ndarray, img_b: np.ndarray, K: np.ndarray, R: np.nd
     cand = cand[norm > 1e-12] / norm[norm > 1e-12, None]
     if not len(cand):
         return None
-    line = np.cross(cand[:, None], Rxa[None])                        # (T, M, 3)
-    err = np.abs(rows @ cand.T).T / np.maximum(np.linalg.norm(line[..., :2], axis=-1), 1e-12) * f
-    inl = err < RANSAC_PX
+    inl = _epipolar_px(cand, rows, Rxa, f) < RANSAC_PX              # (T, M)
     best = int(np.argmax(inl.sum(1)))
     mask = inl[best]
     for _ in range(2):  # refit on the inliers: the least-squares null direction of their equations
@@ -107,7 +105,7 @@ def pair_direction(img_a: np.ndarray, img_b: np.ndarray, K: np.ndarray, R: np.nd
     if mask.sum() < MIN_INLIERS:
         return None
     t = t * _depth_sign(R, t, xa[mask], xb[mask])
-    return PairMotion(R, t, int(mask.sum()))
+    return PairDirection(t, int(mask.sum()))
 
 
 @dataclass(frozen=True)

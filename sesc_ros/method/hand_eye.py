@@ -78,9 +78,8 @@ def solve_camera(R_X: np.ndarray, t_start: np.ndarray, R_c: np.ndarray, u_c: np.
     if len(R_c) < MIN_PAIRS:
         return None
     A, b = _rows(R_X, R_c, u_c, t_ref)
-    w = np.ones(len(A))
-    x = np.concatenate([t_start, np.zeros(3)])
-    sigma2 = 1.0
+    mean = np.concatenate([t_start, np.zeros(3)])  # the start, and no rotation correction
+    x = mean
     for _ in range(IRLS_ITERATIONS):
         r = (A @ x[:, None])[..., 0] - b
         norms = np.linalg.norm(r, axis=-1)
@@ -90,7 +89,7 @@ def solve_camera(R_X: np.ndarray, t_start: np.ndarray, R_c: np.ndarray, u_c: np.
         H_data = np.einsum('p,pij,pik->jk', w, A, A) / sigma2
         prior, held = _prior(H_data)
         H = H_data + prior
-        g = np.einsum('p,pij,pi->j', w, A, b) / sigma2 + prior @ np.concatenate([t_start, np.zeros(3)])
+        g = np.einsum('p,pij,pi->j', w, A, b) / sigma2 + prior @ mean
         x = np.linalg.solve(H, g)
     r = (A @ x[:, None])[..., 0] - b
     norms = np.linalg.norm(r, axis=-1)
@@ -148,7 +147,7 @@ def fit_from_samples(samples: Sequence[Sample], R_X: np.ndarray, t_start: np.nda
     ``gather`` joins the rows of every torchrun rank, so that each solves the same equations
     (every rank calls it, one without samples too)."""
     idx = np.unique(np.linspace(0, len(samples) - 1, min(max_samples, len(samples))).round().astype(int))
-    chosen = [samples[int(i)] for i in idx if len(samples) and abs(samples[int(i)].speed) > 0]
+    chosen = [samples[int(i)] for i in idx if abs(samples[int(i)].speed) > 0]
     yaw = np.array([signed_yaw(s, ref_index) for s in chosen]).reshape(-1, 2)
     motions = sample_motions(chosen, pair_rotations(R_X, axis / max(np.linalg.norm(axis), 1e-12), yaw))
     dist = np.array([s.dist[ref_index] for s in chosen], dtype=np.float64).reshape(-1, 2)

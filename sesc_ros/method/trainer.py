@@ -276,10 +276,7 @@ class Trainer:
             self.notify('hand-eye: tracking corners to place the cameras without a translation start')
         axis = turn_axis(st2.motion[:, ref, :, :3, :3], st2.odometry_yaw).cpu().numpy()
         with torch.no_grad():
-            R = rig.rotations().detach().double().cpu().numpy()
-            t = np.zeros((len(rig.names), 3))
-            for k, n in enumerate(rig.others):
-                t[rig.names.index(n)] = rig.translation[k].detach().double().cpu().numpy()
+            R, t = (v.detach().double().cpu().numpy() for v in (rig.rotations(), rig.translations()))
         began = time.perf_counter()
         rows = [rig.names.index(n) for n in self.unplaced]
         fits = fit_from_samples(self.source, R, t, axis, ref, rows,
