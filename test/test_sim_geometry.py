@@ -88,3 +88,34 @@ def test_trajectory_is_consistent_with_its_twist():
     assert np.hypot(x[-1] - T_end[0, 3], y[-1] - T_end[1, 3]) < 0.05
     assert abs(yaw[-1] - np.arctan2(T_end[1, 0], T_end[0, 0])) < 1e-3
     assert np.ptp(yaw) > 0.5, 'urban drive should turn'
+
+
+def _shift_texels(a: np.ndarray, b: np.ndarray) -> float:
+    """Where ``b`` lies along a periodic row relative to ``a``, in samples (circular cross-correlation)."""
+    c = np.real(np.fft.ifft(np.fft.fft(b - b.mean()) * np.conj(np.fft.fft(a - a.mean()))))
+    k = int(np.argmax(c))
+    return float(k if k < len(a) // 2 else k - len(a))
+
+
+def test_every_mip_level_shows_the_texture_where_level_0_does():
+    """A coarser mip level must show a surface's texture in the same place as the finest, only
+    blurrier: cameras at different distances or focal lengths see one surface at different levels,
+    and a level that sits (2^L - 1) / 2 texels off moved the texture between them by 1-8 cm, which
+    put the spatial term's minimum 4-9 cm off the true extrinsics even with true depth and motion
+    (docs/benchmarks.md, session 20)."""
+    from sesc_ros.sim.render import _sample
+    from sesc_ros.sim.textures import texture_bank
+
+    tex = texture_bank()[0]
+    n = 2048
+    per_texel = n / tex.levels[0].shape[1]
+    u = np.arange(n) / n
+    for level in range(1, 4):
+        shifts = []
+        for v in np.linspace(0.05, 0.95, 9):
+            fine = _sample(tex, np.zeros(n, np.int64), u, np.full(n, v))[:, 1].astype(np.float64)
+            coarse = _sample(tex, np.full(n, level, np.int64), u, np.full(n, v))[:, 1].astype(np.float64)
+            sigma = 0.8 * 2**level * per_texel  # blur the finest level about as much (periodic)
+            fine = np.real(np.fft.ifft(np.fft.fft(fine) * np.exp(-0.5 * (2 * np.pi * np.fft.fftfreq(n) * sigma) ** 2)))
+            shifts.append(_shift_texels(fine, coarse) / per_texel)
+        assert abs(np.median(shifts)) < 0.3, (level, shifts)  # the old sampler: 0.5 / 1.5 / 3.5 texels

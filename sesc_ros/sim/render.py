@@ -134,8 +134,13 @@ def _sample(tex: Texture, level: np.ndarray, u: np.ndarray, v: np.ndarray) -> np
         sel = level == lv
         img = tex.levels[lv]
         h, w = img.shape[:2]
-        x = (u[sel] % 1.0) * w - 0.5
-        y = (v[sel] % 1.0) * h - 0.5
+        # cv2.pyrDown keeps the even texels: texel i of level L holds what lies at texel 2^L i of
+        # level 0, whose centre is half a level-0 texel in, not half a level-L texel. Without this
+        # offset each level showed the texture (2^L - 1) / 2 level-0 texels further along u and v, so
+        # that two cameras seeing a surface at different mip levels saw it in different places.
+        half = 0.5 / 2.0 ** int(lv)
+        x = (u[sel] % 1.0) * w - half
+        y = (v[sel] % 1.0) * h - half
         x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
         fx, fy = (x - x0)[:, None], (y - y0)[:, None]
         x0, y0, x1, y1 = x0 % w, y0 % h, (x0 + 1) % w, (y0 + 1) % h
