@@ -109,6 +109,9 @@ class TrainConfig:
     grad_clip: float = 10.0
     spatial_weight: float = 0.1
     spatial_levels: int = 1                # >1: spatial loss also at 1/2, 1/4 ... resolution (coarse-to-fine)
+    spatial_occlusion: float = 0.0         # >0: the spatial term leaves out pixels that a same-time
+                                           # neighbour sees occluded (its own depth nearer by more than
+                                           # this share of the pixel's); 0: off
     smooth_weight: float = 1e-3
     pose_rot_weight: float = 1.0
     pose_trans_weight: float = 1.0

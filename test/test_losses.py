@@ -412,3 +412,38 @@ def test_the_spatial_term_over_the_overlap_columns_is_the_term_over_every_column
     assert torch.allclose(band_dT, full_dT, rtol=1e-4, atol=1e-5 * full_dT.abs().max().item())
     assert torch.allclose(band_dD, full_dD, rtol=1e-4, atol=1e-5 * full_dD.abs().max().item())
     assert full_dT.abs().max() > 0
+
+
+def test_the_spatial_term_leaves_out_what_the_source_view_sees_occluded():
+    """With the neighbour's own depth, a target pixel whose point lies behind something nearer in
+    the neighbour's view is left out (the neighbour cannot show it); with no depth known for the
+    source (UNSEEN_DEPTH) the term is the plain one."""
+    from sesc_ros.method.geometry import warp_grid
+    from sesc_ros.method.losses.view_synthesis import _warp_masked, spatial_loss
+    from sesc_ros.method.model import UNSEEN_DEPTH
+
+    gen = torch.Generator().manual_seed(3)
+    H, W = 24, 48
+    K = torch.tensor([[[40.0, 0, 23.5], [0, 40.0, 11.5], [0, 0, 1]]])
+    T = torch.eye(4)[None]
+    T[0, 0, 3] = -0.5  # the source sits 0.5 m to the right: a wall at 10 m shifts 2 px
+    depth = torch.full((1, 1, H, W), 10.0)
+    src = torch.rand(1, 3, H, W, generator=gen)
+    grid, plain_valid = warp_grid(depth, K, K, T, (H, W))
+    src_depth = torch.full((1, 1, H, W), 10.0)
+    src_depth[..., 20:31] = 2.0  # a post 2 m in front of the source, across columns 20-30
+    _, valid = _warp_masked(src, depth, K, K, T, None, 0, src_depth, 0.05)
+    u = (grid[0, ..., 0] + 1) * (W - 1) / 2  # the source column each target pixel lands on
+    hidden = (u > 20) & (u < 30)
+    assert plain_valid[0, 0][hidden].min() == 1  # the plain warp keeps them
+    assert valid[0, 0][hidden].max() == 0
+    clear = (u < 19) | (u > 31)
+    assert torch.equal(valid[0, 0][clear], plain_valid[0, 0][clear])
+    _, wall_valid = _warp_masked(src, depth, K, K, T, None, 0, torch.full_like(src_depth, 10.0), 0.05)
+    assert torch.equal(wall_valid, plain_valid)  # the wall itself is never "occluded" by its own depth
+
+    target = torch.rand(1, 3, H, W, generator=gen)
+    args = (target, src, depth, K, K, T, torch.tensor([0]), 1)
+    plain = spatial_loss(*args)
+    assert spatial_loss(*args, source_depths=torch.full_like(src_depth, UNSEEN_DEPTH), occlusion_margin=0.05) == plain
+    assert spatial_loss(*args, source_depths=src_depth, occlusion_margin=0.05) != plain

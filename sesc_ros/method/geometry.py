@@ -141,11 +141,12 @@ def project(points: Tensor, K: Tensor, eps: float = 1e-6) -> tuple[Tensor, Tenso
 
 
 def warp_grid(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
-              source_hw: tuple[int, int], row0: int = 0) -> tuple[Tensor, Tensor]:
+              source_hw: tuple[int, int], row0: int = 0, with_depth: bool = False) -> tuple[Tensor, ...]:
     """Where each target pixel lands in the source view: ``grid_sample``'s (B, H, W, 2) grid (2.0,
     outside, where invalid) and the validity mask (B, 1, H, W): the point lies in front of the
     source camera and projects inside its (Hs, Ws) image. ``depth_target`` may be the band of target
-    rows from ``row0`` on (a loss that ignores the other rows need not warp them)."""
+    rows from ``row0`` on (a loss that ignores the other rows need not warp them). ``with_depth``:
+    also each point's depth in the source camera (B, 1, H, W), for an occlusion test."""
     B, _, H, W = depth_target.shape
     Hs, Ws = source_hw
     pts = backproject(depth_target, torch.linalg.inv(K_target), row0)
@@ -157,6 +158,8 @@ def warp_grid(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source
     inside = (gx.abs() <= 1.0) & (gy.abs() <= 1.0)
     valid = (in_front & inside).reshape(B, 1, H, W).to(depth_target.dtype)
     grid = torch.where(valid.permute(0, 2, 3, 1) > 0, grid, torch.full_like(grid, 2.0))
+    if with_depth:
+        return grid, valid, pts[:, 2:3].reshape(B, 1, H, W)
     return grid, valid
 
 

@@ -53,6 +53,9 @@ def load_mask(path: str, width: int, height: int, what: str) -> np.ndarray:
     return small.astype(np.float32)
 
 
+UNSEEN_DEPTH = 1e6  # the source depth of a pair whose source frame has none: nothing occludes there
+
+
 def _down(x: Tensor, f: int) -> Tensor:
     return x if f == 1 else F.avg_pool2d(x, f)
 
@@ -251,12 +254,17 @@ class SescModel(nn.Module):
         K_t, K_s = rows(K[:, c_idx]), rows(K[:, n_idx])
         m_t = masks.index_select(0, targets).flatten(0, 1) if masks is not None else None
         m_s = masks.index_select(0, n_idx).flatten(0, 1) if masks is not None else None
+        d_s = None
+        if tc.spatial_occlusion > 0:  # the neighbour's own depth, known at time t only
+            same_time = torch.tensor([k == 0 for _, _, k in pairs], device=dev)[:, None, None, None, None]
+            d_s = torch.where(same_time, depth.index_select(0, n_idx).detach(), UNSEEN_DEPTH).flatten(0, 1)
         spatial = imgs.new_zeros(())
         for level in range(tc.spatial_levels):  # coarse levels widen the basin of the extrinsics
             f = 2**level
             spatial = spatial + spatial_loss(
                 _down(target, f), _down(sources, f), _down(d_t, f), _scale_K(K_t, f), _scale_K(K_s, f), rows(T),
-                slots, n_slots, (tc.crop_top, tc.crop_bottom), _down_mask(m_t, f), _down_mask(m_s, f))
+                slots, n_slots, (tc.crop_top, tc.crop_bottom), _down_mask(m_t, f), _down_mask(m_s, f),
+                None if d_s is None else _down(d_s, f), tc.spatial_occlusion)
         return spatial
 
     def _spatial_hires(self, batch: Batch, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor,

@@ -20,13 +20,28 @@ BAND_MAX_SHARE = 0.75  # a band wider than this share of the image is not worth 
 
 
 def _warp_masked(src: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, T: Tensor,
-                 src_mask: Tensor | None, row0: int = 0) -> tuple[Tensor, Tensor]:
+                 src_mask: Tensor | None, row0: int = 0, src_depth: Tensor | None = None,
+                 occlusion_margin: float = 0.0) -> tuple[Tensor, Tensor]:
     """warp(); with ``src_mask`` (B, 1, H, W) pixels that land on masked source pixels are invalid
-    too (the mask travels as a fourth channel through the same sampling)."""
-    if src_mask is None:
+    too (the mask travels as a fourth channel through the same sampling). With ``src_depth``
+    (B, 1, H, W, the source view's own depth) a pixel is invalid where the source sees something
+    nearer than the pixel's point by more than ``occlusion_margin`` of its depth: the source
+    cannot show an occluded point, and comparing it there pulls the extrinsics."""
+    if src_mask is None and src_depth is None:
         return warp(src, depth, K_t, K_s, T, row0)
-    warped, valid = warp(torch.cat([src, src_mask], 1), depth, K_t, K_s, T, row0)
-    return warped[:, :-1], valid * (warped[:, -1:] > 0.999).to(valid.dtype)
+    extra = [m for m in (src_mask, src_depth) if m is not None]
+    grid, valid, z = warp_grid(depth, K_t, K_s, T, src.shape[-2:], row0, with_depth=True)
+    sampled = torch.nn.functional.grid_sample(torch.cat([src, *(m.to(src.dtype) for m in extra)], 1),
+                                              grid.to(src.dtype), mode='bilinear', padding_mode='zeros',
+                                              align_corners=True)
+    warped = sampled[:, :src.shape[1]]
+    valid = valid.to(src.dtype)
+    if src_mask is not None:
+        valid = valid * (sampled[:, src.shape[1]:src.shape[1] + 1] > 0.999).to(valid.dtype)
+    if src_depth is not None:
+        seen = sampled[:, -1:].detach()
+        valid = valid * (z.detach() <= seen * (1.0 + occlusion_margin)).to(valid.dtype)
+    return warped, valid
 
 
 def overlap_columns(depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor, source_hw: tuple[int, int],
@@ -57,17 +72,20 @@ def _take(x: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
 
 
 def _pair_errors(sources: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
-                 source_masks: Tensor | None, stats: TargetStats, rows_of_pair: Tensor, row0: int) -> Tensor:
+                 source_masks: Tensor | None, stats: TargetStats, rows_of_pair: Tensor, row0: int,
+                 source_depths: Tensor | None = None, occlusion_margin: float = 0.0) -> Tensor:
     """(pair rows, 1, H, W) photometric error of each pair's warped source, INVALID where the source
     does not see the pixel; only the overlap's columns are warped and compared where that pays."""
     cols = overlap_columns(depth, K_t, K_s, transforms, sources.shape[-2:], row0)
     if cols is None:
-        warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks, row0)
+        warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks, row0, source_depths,
+                                     occlusion_margin)
         return torch.where(valid > 0, photometric_error(warped, stats.select(rows_of_pair)), INVALID)
     index = cols[:, None, None, :].expand(*depth.shape[:3], cols.shape[1])
     K_band = K_t.clone()
     K_band[:, 0, 2] -= cols[:, 0].to(K_t.dtype)  # column j of the band is image column cols[r, 0] + j
-    warped, valid = _warp_masked(sources, depth.gather(-1, index), K_band, K_s, transforms, source_masks, row0)
+    warped, valid = _warp_masked(sources, depth.gather(-1, index), K_band, K_s, transforms, source_masks, row0,
+                                 source_depths, occlusion_margin)
     band = TargetStats(*_take(torch.cat([stats.image, stats.mean, stats.mean_sq], 1), rows_of_pair, cols)
                        .split(stats.image.shape[1], 1))
     err = torch.where(valid > 0, photometric_error(warped, band), INVALID)
@@ -130,7 +148,8 @@ def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tens
 
 def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
                  slots: Tensor, n_slots: int, crop: tuple[float, float] = (0.15, 0.25),
-                 mask: Tensor | None = None, source_masks: Tensor | None = None) -> Tensor:
+                 mask: Tensor | None = None, source_masks: Tensor | None = None,
+                 source_depths: Tensor | None = None, occlusion_margin: float = 0.0) -> Tensor:
     """Minimum over neighbour views (any time) of the photometric error, invalid pixels excluded.
 
     ``target`` / ``mask``: one entry per target camera, B rows each. Everything else has one entry
@@ -138,7 +157,9 @@ def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_
     ``sources`` / ``K_s`` / ``source_masks`` the source view's, ``transforms = T_{source <- target}``.
     ``slots`` (pairs,) gives each pair's place in a (target cameras x ``n_slots``) table (its target
     camera is ``slot // n_slots``): pairs of one target camera take the minimum together.
-    Rows outside ``crop`` (top, bottom) are ignored. Returns the sum of the target cameras' masked means.
+    Rows outside ``crop`` (top, bottom) are ignored. ``source_depths`` (per pair, the source view's
+    own depth; very large where unknown): pixels the source view sees occluded are left out
+    (``_warp_masked``). Returns the sum of the target cameras' masked means.
     """
     pairs = slots.numel()
     if pairs == 0:
@@ -155,7 +176,8 @@ def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_
     # the target's SSIM share once per target camera, then one copy per pair
     owner = slots // n_slots
     rows_of_pair = (owner[:, None] * B + torch.arange(B, device=slots.device)).flatten()
-    err = _pair_errors(sources, depth, K_t, K_s, transforms, source_masks, target_stats(target), rows_of_pair, b0)
+    err = _pair_errors(sources, depth, K_t, K_s, transforms, source_masks, target_stats(target), rows_of_pair, b0,
+                       source_depths, occlusion_margin)
     table = err.new_full((n_targets * n_slots, B, *err.shape[1:]), INVALID)
     table[slots] = err.reshape(pairs, B, *err.shape[1:])
     best, _ = table.reshape(n_targets, n_slots, B, *err.shape[1:]).min(1)  # (targets, B, 1, H, W)
