@@ -15,13 +15,13 @@ STEPS = 300  # stage 3 at the travel rate: 0.54 m needs ~60 of them; at 200 the 
 # The baseline follows the fine-tuned depth's scale. After 100 fine-tune steps that scale still
 # moved with float rounding alone: the same run ended at 0.557 m or 0.501 m with the photometric
 # error computed two ways that agree to 2e-6 (session 17). After 300 it ended at 0.536 / 0.530 m.
-FINETUNE = 300
+FINETUNE = 600
 
 
 @pytest.fixture(scope='module')
 def drive(tmp_path_factory):
     out = tmp_path_factory.mktemp('np') / 'stereo'
-    return simulate(SimConfig(rig='stereo', seconds=4.0, seed=5, workers=1), out, progress=False)
+    return simulate(SimConfig(rig='stereo', seconds=6.0, seed=5, workers=1), out, progress=False)
 
 
 def test_a_stereo_baseline_is_recovered_from_zero_translation(drive):
