@@ -15,6 +15,9 @@ STEPS = 300  # stage 3 at the travel rate: 0.54 m needs ~60 of them; at 200 the 
 # The baseline follows the fine-tuned depth's scale. After 100 fine-tune steps that scale still
 # moved with float rounding alone: the same run ended at 0.557 m or 0.501 m with the photometric
 # error computed two ways that agree to 2e-6 (session 17). After 300 it ended at 0.536 / 0.530 m.
+# Session 20 fixed the simulator's mip levels, which renders this drive anew: on the 4 s drive 300
+# fine-tune steps then left 0.508 m (450 stage-3 steps 0.495 m: the scale, not the travel), 600 left
+# 0.514 m; the 6 s drive with 600 steps ended at 0.553 m.
 FINETUNE = 600
 
 
@@ -25,8 +28,9 @@ def drive(tmp_path_factory):
 
 
 def test_a_stereo_baseline_is_recovered_from_zero_translation(drive):
-    """A 4 s drive, the shipped networks fine-tuned for 300 steps, 300 steps of stage 3: measured
-    0.530 m for the true 0.540 (0.536 m with the photometric error's autograd definition)."""
+    """A 6 s drive, the shipped networks fine-tuned for 600 steps, 300 steps of stage 3: measured
+    0.553 m for the true 0.540 (session 20; the 4 s drive at 300 steps read 0.530 m before the
+    simulator's fix)."""
     cfg = load_config(str(ROOT / 'config' / 'stereo.yaml'),
                       ['ingest.use_prior=false', 'train.threads=2', 'train.skip_stages=[end_to_end,polish]',
                        f'train.stages.monodepth.steps={FINETUNE}', 'train.stages.rotation.steps=50',
