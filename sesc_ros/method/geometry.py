@@ -164,12 +164,14 @@ def warp_grid(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source
 
 
 def warp(source: Tensor, depth_target: Tensor, K_target: Tensor, K_source: Tensor,
-         T_source_target: Tensor, row0: int = 0) -> tuple[Tensor, Tensor]:
+         T_source_target: Tensor, row0: int = 0, with_depth: bool = False) -> tuple[Tensor, ...]:
     """Synthesize the target view from ``source`` using target depth and ``T_{source <- target}``.
 
-    Returns the warped image (B, C, H, W) and the validity mask (B, 1, H, W) of ``warp_grid``.
+    Returns the warped image (B, C, H, W) and the validity mask (B, 1, H, W) of ``warp_grid``;
+    ``with_depth``: also each point's depth in the source camera (B, 1, H, W).
     """
-    grid, valid = warp_grid(depth_target, K_target, K_source, T_source_target, source.shape[-2:], row0)
+    grid, valid, *z = warp_grid(depth_target, K_target, K_source, T_source_target, source.shape[-2:], row0,
+                                with_depth)
     warped = torch.nn.functional.grid_sample(source, grid.to(source.dtype), mode='bilinear',
                                              padding_mode='zeros', align_corners=True)
-    return warped, valid.to(source.dtype)
+    return (warped, valid.to(source.dtype), *z)

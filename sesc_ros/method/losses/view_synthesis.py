@@ -29,19 +29,15 @@ def _warp_masked(src: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, T: Tensor
     cannot show an occluded point, and comparing it there pulls the extrinsics."""
     if src_mask is None and src_depth is None:
         return warp(src, depth, K_t, K_s, T, row0)
-    extra = [m for m in (src_mask, src_depth) if m is not None]
-    grid, valid, z = warp_grid(depth, K_t, K_s, T, src.shape[-2:], row0, with_depth=True)
-    sampled = torch.nn.functional.grid_sample(torch.cat([src, *(m.to(src.dtype) for m in extra)], 1),
-                                              grid.to(src.dtype), mode='bilinear', padding_mode='zeros',
-                                              align_corners=True)
-    warped = sampled[:, :src.shape[1]]
-    valid = valid.to(src.dtype)
+    c = src.shape[1]
+    extra = [m.to(src.dtype) for m in (src_mask, src_depth) if m is not None]
+    warped, valid, *z = warp(torch.cat([src, *extra], 1), depth, K_t, K_s, T, row0, src_depth is not None)
     if src_mask is not None:
-        valid = valid * (sampled[:, src.shape[1]:src.shape[1] + 1] > 0.999).to(valid.dtype)
+        valid = valid * (warped[:, c:c + 1] > 0.999).to(valid.dtype)
     if src_depth is not None:
-        seen = sampled[:, -1:].detach()
-        valid = valid * (z.detach() <= seen * (1.0 + occlusion_margin)).to(valid.dtype)
-    return warped, valid
+        seen = warped[:, -1:].detach()
+        valid = valid * (z[0].detach() <= seen * (1.0 + occlusion_margin)).to(valid.dtype)
+    return warped[:, :c], valid
 
 
 def overlap_columns(depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor, source_hw: tuple[int, int],
