@@ -143,6 +143,10 @@ class TrainConfig:
                                            # the cameras' tracked corners put it as the vehicle turns (hand-eye,
                                            # method/hand_eye.py): along the reference's axis of travel; the
                                            # sideways offset and the height stay at zero for stage 3 to find
+    levers_from_estimate: bool = True      # the same cameras: after stage 2, each one's velocity scaling follows
+                                           # its estimated position (the lever arm of the turns; the reference on
+                                           # the vehicle's centre line) and the pose-consistency translation term
+                                           # is on again; off: the vehicle's distance for all, that term off
     finetune_min_yaw_gain: float = 0.7     # stage 1 from train.init_checkpoint: the fine-tune goes on, one more
                                            # block of its length at a time, while the pose net follows less than
                                            # this share of the odometry's turning (a rig the networks never saw);

@@ -22,10 +22,13 @@ class Sample:
     #                                 angular rates| between the stamps); None when the odometry gives none
     hires: np.ndarray | None = None  # (N, 3, f H, f W, 3) uint8 RGB, the same frames at a stage's higher
     #                                  resolution (train.stages.<s>.resolution = f); None without one
+    motion: np.ndarray | None = None  # (N, 2, 4) the vehicle's motion over each camera's two intervals:
+    #                                   signed metres along the odometry frame's x, then the turn vector
+    #                                   (rad); the distance at another lever arm (method/lever_arms.py)
 
     @property
     def nbytes(self) -> int:
-        extra = sum(a.nbytes for a in (self.turn, self.hires) if a is not None)
+        extra = sum(a.nbytes for a in (self.turn, self.hires, self.motion) if a is not None)
         return int(self.images.nbytes + self.K.nbytes + self.dist.nbytes + extra)
 
 
@@ -40,6 +43,7 @@ class Batch:
     turn: Tensor | None = None      # (B, N, 2) radians turned (0 where unknown)
     has_turn: Tensor | None = None  # (B,) bool: the sample's odometry gives angular rates
     hires: Tensor | None = None     # (B, N, 3, 3, f H, f W) float in [0, 1]: the frames at a higher resolution
+    motion: Tensor | None = None    # (B, N, 2, 4) the vehicle's motion (Sample.motion); None unless every sample has it
 
     @property
     def size(self) -> tuple[int, int]:
@@ -68,7 +72,9 @@ def collate(samples: list[Sample], device: torch.device, with_hires: bool = Fals
         zero = np.zeros_like(samples[0].dist)
         turn = torch.from_numpy(np.stack([s.turn if s.turn is not None else zero for s in samples])).float().to(device)
         has_turn = torch.tensor([s.turn is not None for s in samples], device=device)
-    hires = None
+    hires = motion = None
     if with_hires and all(s.hires is not None for s in samples):
         hires = _frames([s.hires for s in samples], device)
-    return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn, hires)
+    if all(s.motion is not None for s in samples):
+        motion = torch.from_numpy(np.stack([s.motion for s in samples])).float().to(device)
+    return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn, hires, motion)

@@ -145,6 +145,11 @@ def test_the_trainer_places_a_rear_camera_from_zero_after_stage_2(tmp_path):
     print('centre', np.round(centre, 3), 'true', np.round(true, 3), tr.hand_eye)
     assert abs(centre[2] - true[2]) < 0.5, (centre, true)
     assert tr.translation_starts()['back'].startswith('hand-eye')
+    # from here on the velocity scaling follows the estimate (train.levers_from_estimate): the back
+    # camera's lever arm is its estimated centre, and the pose-consistency translation term is on
+    assert tr.lever_frame is not None and tr.model.pose_trans_weight == cfg.train.pose_trans_weight
+    lever = tr.model.levers[1].numpy()
+    assert abs(lever[0] - centre[2]) < 0.1 and 'velocity_scaling' in tr.translation_starts()
 
 
 def test_a_rank_without_samples_still_joins_the_others():

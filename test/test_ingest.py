@@ -345,7 +345,7 @@ def test_velocity_integrals_of_many_intervals_match_the_trapezoid_definition():
         assert ints[p, 1] == pytest.approx(_trapezoid_reference(t, v, a[p], b[p]), rel=1e-9, abs=1e-15)
         assert ints[p, 4] == pytest.approx(_trapezoid_reference(t, w, a[p], b[p]), rel=1e-9, abs=1e-15)
     levers = [np.array([0.0, 1.0, 0.0]) if p % 2 else None for p in range(64)]
-    dist, turn = buf.travel(a, b, levers)
+    dist, turn, _ = buf.travel(a, b, levers)
     assert turn == pytest.approx(np.abs(ints[:, 4]), rel=1e-12)
     odd = np.arange(64) % 2 == 1
     assert dist[~odd] == pytest.approx(ints[~odd, 0], rel=1e-12)

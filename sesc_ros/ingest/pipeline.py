@@ -136,15 +136,17 @@ class VelocityBuffer:
         return (np.where(inside, spans, direct) * 1e-9).T
 
     def travel(self, a: np.ndarray, b: np.ndarray,
-               levers: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray]:
-        """(metres travelled, radians turned) over each interval [a_p, b_p].
+               levers: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(metres travelled, radians turned, the vehicle's motion) over each interval [a_p, b_p].
 
         Distance: |v| integrated, or, with a lever (3,) for the interval, the distance a point
         mounted there in the odometry's frame (a camera) travels: the vehicle's displacement plus the
         turn's lever arm ``theta x lever``, to first order in the angle turned. Over a frame in which
         the vehicle turns 1 deg, a camera 0.85 m to its side travels 1.5 cm more or less than it does.
         Turn: |angular rates integrated| (small-angle: the rates of one frame interval commute),
-        roll and pitch included where the source gives them."""
+        roll and pitch included where the source gives them. Motion (P, 4): the signed distance along
+        the odometry frame's x and the turn vector, from which ``lever_distances`` gives the distance
+        at any other lever arm (the trainer's, once it has estimated the positions)."""
         ints = self.integrals(a, b)
         theta = ints[:, 2:5]
         dist = ints[:, 0].copy()
@@ -154,7 +156,7 @@ class VelocityBuffer:
             disp = np.cross(theta, L)
             disp[:, 0] += ints[:, 1]
             dist = np.where(has, np.linalg.norm(disp, axis=1), dist)
-        return dist, np.linalg.norm(theta, axis=1)
+        return dist, np.linalg.norm(theta, axis=1), ints[:, 1:5].copy()
 
 
 # how the velocity scaling's distances were chosen, for the ingest report and the node's log
@@ -348,8 +350,9 @@ class IngestPipeline:
         n = len(self.names)
         a = np.concatenate([prev.stamps, cur.stamps])
         b = np.concatenate([cur.stamps, nxt.stamps])
-        dist, turned = self.velocity.travel(a, b, self.levers * 2)
+        dist, turned, motion = self.velocity.travel(a, b, self.levers * 2)
         dist = dist.reshape(2, n).T
+        motion = motion.reshape(2, n, 4).transpose(1, 0, 2).astype(np.float32)
         turn = turned.reshape(2, n).T if self.velocity.gives_yaw_rate else None
         images = _triplet(prev.images, cur.images, nxt.images)
         K = np.stack([self.K[n] for n in self.names])
@@ -357,4 +360,4 @@ class IngestPipeline:
         if cur.hires is not None:
             hires = _triplet(prev.hires, cur.hires, nxt.hires)
         self.stats.samples += 1
-        self.sink(Sample(images, K, dist, t0, v, w, turn=turn, hires=hires))
+        self.sink(Sample(images, K, dist, t0, v, w, turn=turn, hires=hires, motion=motion))

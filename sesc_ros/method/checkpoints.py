@@ -78,6 +78,8 @@ def trainer_state(tr: Trainer) -> dict:
         'stage_steps': [s.settings.steps for s in tr.stages],
         'finetune_gains': list(tr.finetune_gains),
         'final_uncertainty': dict(tr.final_uncertainty),
+        # R_{ref <- base} of velocity scaling at the estimated positions (train.levers_from_estimate)
+        'lever_frame': tr.lever_frame if tr.lever_frame is not None else torch.zeros(0),
     }
 
 
@@ -125,6 +127,9 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
         mon.clear_window()
     fit_start = state.get('fit_start')
     tr.stage2.fit_start = fit_start.to(tr.device) if fit_start is not None and fit_start.numel() else None
+    lever_frame = state.get('lever_frame')  # absent in checkpoints written before it existed
+    if lever_frame is not None and lever_frame.numel():
+        tr.follow_levers(lever_frame.cpu().numpy())
 
 
 def save_networks(model: SescModel, names: list[str], path: str | Path) -> None:

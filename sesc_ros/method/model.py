@@ -15,6 +15,7 @@ from ..config import Config, ConfigError, resolve_data_path
 from ..sample import Batch
 from .errors import MethodError
 from .geometry import invert_transform, pose_vector_to_transform
+from .lever_arms import lever_distances
 from .losses.pose_consistency import pose_consistency_loss
 from .losses.smoothness import smoothness_loss
 from .losses.view_synthesis import identity_error, spatial_loss, temporal_loss
@@ -96,6 +97,9 @@ class SescModel(nn.Module):
         # the pose-consistency translation term's weight in the photometric stages (the trainer turns it
         # off while a camera's translation start is unknown)
         self.pose_trans_weight = cfg.train.pose_trans_weight
+        # (N, 3) each camera's position in the odometry frame that its velocity scaling uses instead of
+        # the ingested distances (the trainer's estimate, lever_arms.py); None: the ingested distances
+        self.levers: Tensor | None = None
         # Per-camera translation bias in the pose output (metres before velocity scaling). A symmetric
         # rig (front/back, left/right) otherwise sits at a saddle where the shared net predicts one
         # constant direction for every camera; the bias lets each camera learn its mean direction of
@@ -165,7 +169,10 @@ class SescModel(nn.Module):
         later = torch.cat([imgs[:, 1], imgs[:, 2]])
         aa, t = self.pose_net(earlier, later)
         t = t + self.pose_bias.repeat(B, 1).repeat(2, 1)  # rows ordered (context, sample, camera)
-        dist = torch.cat([batch.dist[..., 0].reshape(-1), batch.dist[..., 1].reshape(-1)])
+        measured = batch.dist
+        if self.levers is not None and batch.motion is not None:  # the lever arms follow the estimate
+            measured = lever_distances(batch.motion, self.levers)
+        dist = torch.cat([measured[..., 0].reshape(-1), measured[..., 1].reshape(-1)])
         if self.rotation_from_odometry and batch.turn is not None:
             turn = torch.cat([batch.turn[..., 0].reshape(-1), batch.turn[..., 1].reshape(-1)])
             known = batch.has_turn[:, None].expand(B, N).reshape(-1).repeat(2)

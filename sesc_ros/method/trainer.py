@@ -27,6 +27,7 @@ from .distributed import DistContext
 from .frozen_cache import FrozenNetCache
 from .geometry import euler_to_matrix
 from .hand_eye import fit_from_samples
+from .lever_arms import levers_from_rig
 from .losses.pose_consistency import turn_axis
 from .model import Forward, SescModel
 from .networks import select_device
@@ -96,6 +97,9 @@ class Trainer:
         self.hand_eye: dict[str, dict] = {}  # per camera placed by hand_eye.py after stage 2: its fit
         self.hand_eye_seconds = 0.0
         self.reference_in_base: np.ndarray | None = None  # R_{ref <- base} stage 2 measured (positions only)
+        # R_{ref <- base} by which the unplaced cameras' velocity scaling follows their estimated positions
+        # after stage 2 (train.levers_from_estimate, lever_arms.py); None: the ingested distances
+        self.lever_frame: torch.Tensor | None = None
         if self.from_positions:
             self._place_from_positions(OPTICAL_IN_BASE)
         if self.unplaced:
@@ -242,6 +246,8 @@ class Trainer:
             out['hand_eye'] = {**self.hand_eye, 'seconds': round(self.hand_eye_seconds, 2)}
         if self.reference_in_base is not None:
             out['reference_in_base'] = np.round(self.reference_in_base, 6).tolist()
+        if self.lever_frame is not None:
+            out['velocity_scaling'] = 'each camera\'s distance at its estimated position after stage 2'
         return out
 
     def start_note(self) -> str:
@@ -290,6 +296,35 @@ class Trainer:
                                 'centre_std_m': np.round(f.centre_std_m, 4).tolist(),
                                 'held_directions': np.round(f.held.T, 3).tolist(), 'pairs': f.pairs}
         self.hand_eye_seconds = time.perf_counter() - began
+
+    def _levers_follow_estimate(self) -> None:
+        """From here on every camera's velocity scaling follows its estimated position, and the
+        pose-consistency translation term, off while all cameras travelled the vehicle's distance, is
+        on again. Needs the reference camera's orientation in the vehicle frame from stage 2's turns
+        (without turns the lever arms change no distance, and nothing is changed)."""
+        st2 = self.stage2
+        R = reference_orientation(st2.motion, st2.odometry_yaw, st2.odometry_sign, self.model.ref_index)
+        if R is None:
+            return
+        self.follow_levers(R)
+        if self.notify is not None:
+            self.notify('velocity scaling: each camera\'s own distance at its estimated position from here on '
+                        '(train.levers_from_estimate), with the pose-consistency translation term')
+
+    def follow_levers(self, R_ref_base: np.ndarray) -> None:
+        """Velocity scaling at the estimated positions with ``R_{ref <- base}`` (also on a resume)."""
+        self.reference_in_base = R_ref_base
+        self.lever_frame = torch.as_tensor(R_ref_base, dtype=torch.float64)
+        self.model.pose_trans_weight = self.cfg.train.pose_trans_weight
+        self._update_levers()
+
+    def _update_levers(self) -> None:
+        """The model's lever arms at the rig's current estimate (a step's start: they follow it)."""
+        if self.lever_frame is None:
+            return
+        with torch.no_grad():
+            L = levers_from_rig(self.rig.rotations(), self.rig.translations(), self.lever_frame)
+        self.model.levers = L.float().to(self.device)
 
     def _centres_after_stage_2(self, names: list[str], rule: str) -> None:
         """After stage 2, which trains the rotations alone: the start's camera centres of ``names``
@@ -344,6 +379,8 @@ class Trainer:
                 self._check_stage_2(start)
             if self.unplaced and self.cfg.train.hand_eye and self.stage2.motion is not None:
                 self._place_by_hand_eye()
+            if self.unplaced and self.cfg.train.levers_from_estimate and self.stage2.motion is not None:
+                self._levers_follow_estimate()
             # Stage 2 never keeps its own translations: the least-squares translations it optimises
             # against amplify ego-motion errors by 1 / (rotation per frame) and are only a device for the
             # rotations. (A stage-1 fine-tune's last check leaves its ego-motion to stage 2.)
@@ -370,6 +407,7 @@ class Trainer:
             self.notify(f'the final estimate\'s uncertainty: gradients of {tc.uncertainty_samples} samples, curvature '
                         f'of {tc.uncertainty_curvature_samples} (train.uncertainty_samples=0 leaves it out)')
         t0 = time.perf_counter()
+        self._update_levers()
         u = photometric_uncertainty(self.model, self.source, self.device, last.spatial_frames, last.resolution,
                                     tc.uncertainty_samples, tc.uncertainty_curvature_samples,
                                     self.cfg.ingest.min_speed)
@@ -391,6 +429,7 @@ class Trainer:
         rng = np.random.default_rng([tc.seed, self.global_step] + ([retry] if retry else []) + rank)
         picks = rng.integers(len(self.source), size=stage.settings.batch_size or tc.batch_size)
         samples = [self.source[int(i)] for i in picks]
+        self._update_levers()
         with record_function('collate'):
             batch = collate(samples, self.device, with_hires=stage.settings.resolution > 1)
         cached, cached_poses = self._cached_depth(stage), self._cached_poses(stage)
