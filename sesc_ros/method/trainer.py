@@ -301,8 +301,11 @@ class Trainer:
         """From here on every camera's velocity scaling follows its estimated position, and the
         pose-consistency translation term, off while all cameras travelled the vehicle's distance, is
         on again. Needs the reference camera's orientation in the vehicle frame from stage 2's turns
-        (without turns the lever arms change no distance, and nothing is changed)."""
+        (without turns the lever arms change no distance, and nothing is changed) and samples that
+        keep the vehicle's motion (``Sample.motion``, which every ingested sample has)."""
         st2 = self.stage2
+        if st2.odometry_yaw is None or not len(self.source) or self.source[0].motion is None:
+            return
         R = reference_orientation(st2.motion, st2.odometry_yaw, st2.odometry_sign, self.model.ref_index)
         if R is None:
             return
