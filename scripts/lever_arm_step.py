@@ -11,9 +11,8 @@ difference is the per-step lever update and the distances computed from each sam
 from __future__ import annotations
 
 import argparse
-import time
 
-from sesc_ros.bench.step import single_stage_trainer
+from sesc_ros.bench.step import alternated_step_times, single_stage_trainer
 from sesc_ros.calibrate import ingest_bag
 from sesc_ros.config import load_config
 from sesc_ros.method.rig_layout import OPTICAL_IN_BASE
@@ -33,17 +32,8 @@ def main() -> None:
         trainer = single_stage_trainer(ing, args.stage, 10**6)
         if name == 'levers':
             trainer.follow_levers(OPTICAL_IN_BASE)
-        trainer.fill_caches()
-        for _ in range(5):
-            trainer.step()
         trainers[name] = trainer
-    times: dict[str, list[float]] = {name: [] for name in trainers}
-    for _ in range(args.rounds):
-        for name, trainer in trainers.items():
-            t0 = time.perf_counter()
-            for _ in range(args.steps):
-                trainer.step()
-            times[name].append((time.perf_counter() - t0) / args.steps)
+    times = alternated_step_times(trainers, args.rounds, args.steps)
     for name, values in times.items():
         print(f'{args.stage} {name:<9} ' + ' / '.join(f'{v:.3f}' for v in values) + ' s/step', flush=True)
 

@@ -13,9 +13,8 @@ the figures behind docs/benchmarks.md's "Session 18" step table.
 from __future__ import annotations
 
 import argparse
-import time
 
-from sesc_ros.bench.step import single_stage_trainer
+from sesc_ros.bench.step import alternated_step_times, single_stage_trainer
 from sesc_ros.calibrate import ingest_bag
 from sesc_ros.config import load_config
 from sesc_ros.method.curriculum import STAGE_NAMES
@@ -42,18 +41,8 @@ def main() -> None:
     trainers = {}
     for spec in args.variant:
         name, changes = _settings(spec, args.config, args.stage)
-        trainer = single_stage_trainer(ing, args.stage, 10**6, **changes)  # never ends while it is timed
-        trainer.fill_caches()
-        for _ in range(5):
-            trainer.step()
-        trainers[name] = trainer
-    times: dict[str, list[float]] = {name: [] for name in trainers}
-    for _ in range(args.rounds):
-        for name, trainer in trainers.items():
-            t0 = time.perf_counter()
-            for _ in range(args.steps):
-                trainer.step()
-            times[name].append((time.perf_counter() - t0) / args.steps)
+        trainers[name] = single_stage_trainer(ing, args.stage, 10**6, **changes)  # never ends while it is timed
+    times = alternated_step_times(trainers, args.rounds, args.steps)
     for name, values in times.items():
         print(f'{args.stage} {name:<16} ' + ' / '.join(f'{v:.3f}' for v in values) + ' s/step', flush=True)
 

@@ -60,6 +60,24 @@ def single_stage_trainer(ing: IngestedBag, stage: str, steps: int, **settings) -
     return trainer
 
 
+def alternated_step_times(trainers: dict[str, Trainer], rounds: int, steps: int) -> dict[str, list[float]]:
+    """Seconds per step of each trainer, its caches filled and 5 steps warmed first, the trainers taking
+    turns ``steps`` steps at a time for ``rounds`` rounds, so that a shared machine's drift falls on
+    all of them alike (the comparisons of scripts/variant_step.py and scripts/lever_arm_step.py)."""
+    for trainer in trainers.values():
+        trainer.fill_caches()
+        for _ in range(5):
+            trainer.step()
+    times: dict[str, list[float]] = {name: [] for name in trainers}
+    for _ in range(rounds):
+        for name, trainer in trainers.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                trainer.step()
+            times[name].append((time.perf_counter() - t0) / steps)
+    return times
+
+
 def bench_step(bag: str, cfg: Config, steps: int = 25, profile: bool = False, warm: bool = False) -> dict:
     """Trainer step time per stage on a bag's samples (stage 2 is one full-batch step over all);
     ``warm``: with the per-sample caches filled first."""
