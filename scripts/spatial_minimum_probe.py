@@ -98,6 +98,9 @@ def main() -> None:
                          'whether the overlap\'s edge, where the window sees the warp\'s zero fill, moves the minimum)')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help='override a config value, e.g. --set model.width=320 --set model.height=192')
+    ap.add_argument('--rescale-net-depth', action='store_true',
+                    help="each camera's net depth divided by its median ratio to the true depth (a per-camera "
+                         'scale error taken out: what the net depth\'s shape alone does to the minimum)')
     ap.add_argument('--frames', type=int, default=0, choices=(0, 1),
                     help='1: same-time pairs alone (spatial_frames 1); 0: also the spatio-temporal pairs')
     args = ap.parse_args()
@@ -118,6 +121,13 @@ def main() -> None:
         K = model.intrinsics(batch.K)
         net_depth = model.depth_net(batch.images.flatten(0, 1)[:, 1], K.flatten(0, 1)[:, 0, 0])[0]
         net_depth = net_depth.reshape(B, N, 1, *batch.images.shape[-2:])
+    if args.rescale_net_depth:
+        seen = truth.true_depth < 999.0
+        ratio = torch.stack([(net_depth[:, i][seen[:, i]] / truth.true_depth[:, i][seen[:, i]]).median()
+                             for i in range(N)])
+        print('net depth / true depth per camera, taken out:',
+              ' '.join(f'{n} {float(r):.4f}' for n, r in zip(names, ratio, strict=True)), flush=True)
+        net_depth = net_depth / ratio.view(1, N, 1, 1, 1)
     depths = {'t': truth.true_depth, 'n': net_depth}
     motions = {'t': truth.true_motion, 'n': net_motion}
     others = [n for i, n in enumerate(names) if i != model.ref_index]
