@@ -61,14 +61,22 @@ TOL_ROTATION_DEG = 0.001  # stage 2: full-batch and noise-free, so a small chang
 TOL_DEG, TOL_M = 0.02, 0.002
 TOL_DEG_END_TO_END, TOL_M_END_TO_END = 0.002, 0.0002
 MIN_STEPS_PHOTOMETRIC = 300
-# Stage 4 takes the temporal term at the finest decoder scale only: it trains the depth net at 1e-5
-# and nothing downstream reads the coarse scale. Measured in session 18 (docs/benchmarks.md), on the
+# Stage 4 takes the temporal term at the finest decoder scale only: it trains the depth net and
+# nothing downstream reads the coarse scale. Measured in session 18 (docs/benchmarks.md), on the
 # ddad6 bench drive (seeds 0, 1) and the stereo one (seeds 0-3): the same errors within the seed
 # spread, stage-4 steps 1.2-1.3x cheaper. `temporal_scales=2` restores both scales. Stage 3 keeps
 # both for now: at the finest alone its step is 1.36x cheaper and six full runs ended as accurate,
 # but test_distributed's short two-drive run, whose recovered 30 mm per-drive residual sits at its
 # 20 mm bound (20.8 mm), read 20.0 mm with it; that needs a longer look than one run.
 TEMPORAL_SCALES_END_TO_END = 1
+# Stage 4 trains the networks at 1e-4, not the paper's 1e-5 (whose 5 epochs are far more steps than
+# these 300): the trained depth is what moves the spatial term's minimum (the rear cameras' yaw above
+# all), and in 300 steps at 1e-5 the depth barely moves. From the same states after stage 3
+# (session 22, docs/benchmarks.md), 5 ddad6 and 6 stereo runs over 2 drives each: rotation
+# 0.269 -> 0.247 deg (one run of five worse) and 0.047 -> 0.024 deg (all six better), translation
+# 41.1 -> 40.7 mm and 4.95 -> 5.85 mm (the stereo polish's run-to-run spread is 2-10 mm), at the
+# same step cost.
+LR_NETS_END_TO_END = 1e-4
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
@@ -79,7 +87,7 @@ STAGES: tuple[Stage, ...] = (
           StageConfig('extrinsics', steps=1200, lr_nets=2e-4, lr_extrinsics=1e-3, min_steps=MIN_STEPS_PHOTOMETRIC,
                       tol_deg=TOL_DEG, tol_m=TOL_M)),
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
-          'adam', StageConfig('end_to_end', steps=300, lr_nets=1e-5, lr_extrinsics=1e-4,
+          'adam', StageConfig('end_to_end', steps=300, lr_nets=LR_NETS_END_TO_END, lr_extrinsics=1e-4,
                               min_steps=MIN_STEPS_PHOTOMETRIC, tol_deg=TOL_DEG_END_TO_END, tol_m=TOL_M_END_TO_END,
                               temporal_scales=TEMPORAL_SCALES_END_TO_END)),
     # Not in the paper: the extrinsics alone against the frozen networks' spatial term, 4 samples a
