@@ -20,10 +20,6 @@ Session 15: the sample-bag run re-recorded alone (``fixed_seed.py --write sample
 change began to be checked against the overlap (train.stage2_check): its stages 1-2 matched the old
 reference within 2e-5, from stage 3 on the rig is a deliberately different one. The tiny rig (no
 prior, so never checked) keeps the reference of the machine that recorded it.
-Session 22: both re-recorded when stage 4's networks began to train at 1e-4 instead of 1e-5: each
-run's steps before stage 4's second step matched the old reference within these tolerances (tiny rig
-1.4e-3 by stage 3, this machine's against the recording one's; sample bag 4.1e-5), the later ones
-differ by the rate (tiny stage 4 20 %, sample bag polish 6e-4). The tiny reference is now this machine's.
 """
 
 import json

@@ -69,14 +69,12 @@ MIN_STEPS_PHOTOMETRIC = 300
 # but test_distributed's short two-drive run, whose recovered 30 mm per-drive residual sits at its
 # 20 mm bound (20.8 mm), read 20.0 mm with it; that needs a longer look than one run.
 TEMPORAL_SCALES_END_TO_END = 1
-# Stage 4 trains the networks at 1e-4, not the paper's 1e-5 (whose 5 epochs are far more steps than
-# these 300): the trained depth is what moves the spatial term's minimum (the rear cameras' yaw above
-# all), and in 300 steps at 1e-5 the depth barely moves. From the same states after stage 3
-# (session 22, docs/benchmarks.md), 5 ddad6 and 6 stereo runs over 2 drives each: rotation
-# 0.269 -> 0.247 deg (one run of five worse) and 0.047 -> 0.024 deg (all six better), translation
-# 41.1 -> 40.7 mm and 4.95 -> 5.85 mm (the stereo polish's run-to-run spread is 2-10 mm), at the
-# same step cost.
-LR_NETS_END_TO_END = 1e-4
+# Stage 4 trains the networks at the paper's 1e-5. 1e-4 was measured in session 22 (docs/benchmarks.md)
+# and is not the default: from the same states after stage 3 with a prior it cut the rotation error
+# (ddad6 0.269 -> 0.247 deg over 5 runs, stereo 0.047 -> 0.024 over 6) at the same translation, but
+# from no prior the stereo pair's baseline drifted with the depth (2.4 / 5.9 mm -> 16.4 / 12.9 mm,
+# 0.060 deg over issue 14's 0.05). `--set train.stages.end_to_end.lr_nets=1e-4` runs it.
+LR_NETS_END_TO_END = 1e-5
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
