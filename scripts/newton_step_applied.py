@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-AXES, ROTATION_AXES = ('x', 'y', 'z'), ('pitch', 'yaw', 'roll')
+from sesc_ros.method.position_uncertainty import POSITION_AXES
+from sesc_ros.method.rotation_uncertainty import AXES as ROTATION_AXES
 
 
 def main() -> None:
@@ -30,7 +31,7 @@ def main() -> None:
             if 'position_offset_m' not in u:
                 continue
             e = errors[cam['name']]
-            err, off = np.array(e['position_error_m']), np.array([u['position_offset_m'][a] for a in AXES])
+            err, off = np.array(e['position_error_m']), np.array([u['position_offset_m'][a] for a in POSITION_AXES])
             rot, w = np.array(e['rotation_error_deg']), np.array([u['rotation_offset_deg'][a] for a in ROTATION_AXES])
             before.append(err)
             after.append(err + off)
