@@ -28,7 +28,7 @@ import time
 import numpy as np
 import torch
 
-from sesc_ros.bench.scale import simulated_truth
+from sesc_ros.bench.scale import depth_median_ratios, simulated_truth
 from sesc_ros.config import load_config
 from sesc_ros.method.losses import view_synthesis
 from sesc_ros.method.model import Forward
@@ -122,9 +122,7 @@ def main() -> None:
         net_depth = model.depth_net(batch.images.flatten(0, 1)[:, 1], K.flatten(0, 1)[:, 0, 0])[0]
         net_depth = net_depth.reshape(B, N, 1, *batch.images.shape[-2:])
     if args.rescale_net_depth:
-        seen = truth.true_depth < 999.0
-        ratio = torch.stack([(net_depth[:, i][seen[:, i]] / truth.true_depth[:, i][seen[:, i]]).median()
-                             for i in range(N)])
+        ratio = depth_median_ratios(net_depth, truth.true_depth)
         print('net depth / true depth per camera, taken out:',
               ' '.join(f'{n} {float(r):.4f}' for n, r in zip(names, ratio, strict=True)), flush=True)
         net_depth = net_depth / ratio.view(1, N, 1, 1, 1)

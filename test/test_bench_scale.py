@@ -61,3 +61,17 @@ def test_the_polishs_depth_scale_takes_a_short_depth_to_the_velocitys_scale(driv
     assert set(scales) == {'left', 'right'}
     for name, s in scales.items():
         assert s * 0.94 == pytest.approx(1.0, abs=0.02), (name, s)
+
+
+def test_depth_median_ratios_are_per_camera_and_skip_the_pixels_without_a_true_depth():
+    import torch
+
+    from sesc_ros.bench.scale import depth_median_ratios
+
+    g = torch.Generator().manual_seed(0)
+    true = 1.0 + 50.0 * torch.rand(2, 3, 1, 8, 10, generator=g)
+    true[..., :3, :] = 1000.0  # the simulator's fill where a ray meets nothing
+    scale = torch.tensor([0.97, 1.0, 1.03]).view(1, 3, 1, 1, 1)
+    pred = true * scale
+    pred[..., :3, :] = 0.5  # whatever the net says about the sky must not count
+    assert torch.allclose(depth_median_ratios(pred, true), scale.flatten(), atol=1e-6)

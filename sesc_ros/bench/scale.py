@@ -29,6 +29,15 @@ from ..outputs.groundtruth import GroundTruth, read_ground_truth
 from ..sample import Batch, Sample, collate
 
 SCALES = (0.92, 0.94, 0.96, 0.98, 1.0, 1.02, 1.04, 1.06, 1.08)
+TRUE_DEPTH_RANGE_M = (0.1, 200.0)  # pixels with a true depth: not the sky's fill, not the car itself
+
+
+def depth_median_ratios(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
+    """(B, N, 1, H, W) predicted and true depth -> (N,) each camera's median of pred / true over
+    the pixels whose true depth is known (TRUE_DEPTH_RANGE_M)."""
+    lo, hi = TRUE_DEPTH_RANGE_M
+    valid = (true > lo) & (true < hi)
+    return torch.stack([(pred[:, i][valid[:, i]] / true[:, i][valid[:, i]]).median() for i in range(pred.shape[1])])
 
 
 def _base_poses(bag: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -126,11 +135,10 @@ def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int
         direction = torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
         # velocity scaling's per-camera distances against each camera's true step (ingest.lever_arm)
         dist_error = (batch.dist.double() - true_P_t[..., :3, 3].double().norm(dim=-1)).abs() * 1000
+        ratios = depth_median_ratios(pred, depth_t)
         for i, n in enumerate(names):
-            valid = (depth_t[:, i] > 0.1) & (depth_t[:, i] < 200)
-            ratio = (pred[:, i][valid] / depth_t[:, i][valid]).median()
             result['cameras'][n] = {
-                'depth_median_ratio': round(float(ratio), 4),
+                'depth_median_ratio': round(float(ratios[i]), 4),
                 'rotation_deg_per_frame': round(math.degrees(float(angle[:, i].mean())), 4),
                 'true_rotation_deg_per_frame': round(math.degrees(float(true_angle[:, i].mean())), 4),
                 'direction_error_deg_median': round(float(direction[:, i].median()), 3),
