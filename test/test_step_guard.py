@@ -40,6 +40,7 @@ def test_a_non_finite_loss_is_undone_counted_and_retried_at_half_the_rate(tiny_c
     while tr.guard._good_age:  # up to the step at which the guard keeps its next copy of the good state
         tr.step()
     good = {k: v.clone() for k, v in tr.model.state_dict().items()}
+    moments = [s['exp_avg'].clone() for s in tr.optimizer.state.values()]
     rates = [g['lr'] for g in tr.optimizer.param_groups]
     _poison(tr, {1, 2})
     step = tr.global_step
@@ -49,6 +50,7 @@ def test_a_non_finite_loss_is_undone_counted_and_retried_at_half_the_rate(tiny_c
     assert tr.global_step == step  # not a step: nothing moved on
     state = tr.model.state_dict()
     assert all(torch.equal(good[k], state[k]) for k in good if 'num_batches' not in k)
+    assert all(torch.equal(m, s['exp_avg']) for m, s in zip(moments, tr.optimizer.state.values(), strict=True))
     assert [g['lr'] for g in tr.optimizer.param_groups] == [r / 4 for r in rates]
     tr.step()  # the poison is spent: a good step on other samples
     assert tr.global_step == step + 1
@@ -93,3 +95,25 @@ def test_calibrate_saves_the_last_good_state_and_says_it_diverged(tmp_path, caps
     report = json.loads((tmp_path / 'out' / 'report.json').read_text())
     assert report['data_used']['bad_steps']['counts'] == {'a camera translation beyond 100 m': 4}
     assert report['errors_vs_ground_truth']['mean_translation_m'] < 1.0
+
+
+def test_the_trainers_adam_is_fused_on_cpu_and_steps_like_the_reference():
+    """The rig's float64 extrinsics and the networks' float32 weights in one fused optimiser."""
+    from sesc_ros.method.trainer import adam
+
+    g = torch.Generator().manual_seed(0)
+    start = [torch.randn(5, 3, generator=g, dtype=torch.float64), torch.randn(16, 8, 3, 3, generator=g)]
+    grads = [[torch.randn(p.shape, generator=g, dtype=p.dtype) for p in start] for _ in range(5)]
+    runs = []
+    for make in (lambda groups: adam(groups), lambda groups: torch.optim.Adam(groups)):
+        params = [torch.nn.Parameter(p.clone()) for p in start]
+        opt = make([{'params': params[:1], 'lr': 1e-3}, {'params': params[1:], 'lr': 1e-5}])
+        for step in grads:
+            for p, gr in zip(params, step, strict=True):
+                p.grad = gr.clone()
+            opt.step()
+        runs.append((opt, params))
+    (fused, a), (_, b) = runs
+    assert fused.defaults['fused']
+    assert all(torch.allclose(x, y, rtol=0, atol=1e-7) and not torch.equal(x, s) for x, y, s in zip(a, b, start,
+                                                                                                    strict=True))

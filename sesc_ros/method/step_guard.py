@@ -17,6 +17,21 @@ GOOD_STATE_EVERY = 10     # steps between two copies of the last good state (a r
 MAX_TRANSLATION_M = 100.0  # a camera this far from the reference is an exploded estimate, not a rig
 
 
+def _copied(state):
+    """A copy of a (nested) state dict: tensors cloned, containers rebuilt. copy.deepcopy does the
+    same at about 40x the cost per tensor (65 ms for the networks and their Adam state)."""
+    if isinstance(state, torch.Tensor):
+        return state.detach().clone()
+    if isinstance(state, dict):
+        out = type(state)((k, _copied(v)) for k, v in state.items())
+        if hasattr(state, '_metadata'):  # a module state dict's versions, read by load_state_dict
+            out._metadata = copy.deepcopy(state._metadata)  # type: ignore[attr-defined]
+        return out
+    if isinstance(state, list | tuple):
+        return type(state)(_copied(v) for v in state)
+    return copy.deepcopy(state)
+
+
 class TrainingDivergedError(MethodError):
     """Training kept producing non-finite or exploding steps after every recovery."""
 
@@ -69,8 +84,8 @@ class StepGuard:
         self.faults.in_a_row = 0
         self._good_age += 1
         if self._good_age >= GOOD_STATE_EVERY or self._good is None:
-            self._good = {'model': copy.deepcopy(model.state_dict()),
-                          'optimizer': copy.deepcopy(optimizer.state_dict()) if optimizer is not None else None}
+            self._good = {'model': _copied(model.state_dict()),
+                          'optimizer': _copied(optimizer.state_dict()) if optimizer is not None else None}
             self._good_age = 0
 
     def stage_started(self) -> None:
