@@ -456,3 +456,33 @@ def test_stage_2_turns_the_cameras_about_their_own_centres_unless_told_to_keep_t
     prior, E = after_stage_2('translation')
     assert np.allclose(E['back'][:3, 3], prior['back'][:3, 3], atol=1e-12)
     assert not np.allclose(centre(E['back']), centre(prior['back']), atol=1e-3)
+
+
+def test_stage_4_from_a_prior_trains_the_nets_faster_at_the_rigs_size_and_the_config_wins(tiny_config):
+    """Every camera from a prior: stage 4 at 1e-4 with the rig's size held; from no prior the paper's
+    1e-5 with the size free; an explicit train.stages.end_to_end.lr_nets / scale is kept either way."""
+    from sesc_ros.method.curriculum import LR_NETS_END_TO_END, LR_NETS_END_TO_END_WITH_PRIOR
+
+    def stage_4(prior, **end_to_end):
+        stages = {**SHORT, 'end_to_end': {**SHORT['end_to_end'], **end_to_end}}
+        cfg = tiny_config(CAMS, {'stages': stages, 'checkpoint_every': 0, 'stage2_guard': False})
+        tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=prior)
+        return tr, next(s for s in tr.stages if s.name == 'end_to_end')
+
+    tr, s4 = stage_4(_spread_prior())
+    assert s4.settings.lr_nets == LR_NETS_END_TO_END_WITH_PRIOR and s4.keep_scale
+    while tr.stage.name != 'end_to_end':
+        tr.step()
+    size = tr.rig.size()
+    tr.step()
+    assert tr.stage.name == 'end_to_end' and tr.rig.size() == pytest.approx(size, rel=1e-9)
+    tr.step()  # its end says how it ran (report.json data_used.stages)
+    end = next(e for e in tr.stage_ends if e['stage'] == 'end_to_end')
+    assert end['lr_nets'] == LR_NETS_END_TO_END_WITH_PRIOR and end['scale'] == 'kept'
+    _, s4 = stage_4(None)
+    assert s4.settings.lr_nets == LR_NETS_END_TO_END and not s4.keep_scale
+    partial = _spread_prior()
+    del partial['back']  # one camera without a prior is a run from no prior for it
+    assert not stage_4(partial)[1].keep_scale
+    _, s4 = stage_4(_spread_prior(), lr_nets=3e-5, scale='free')
+    assert s4.settings.lr_nets == 3e-5 and not s4.keep_scale

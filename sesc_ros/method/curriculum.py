@@ -73,8 +73,15 @@ TEMPORAL_SCALES_END_TO_END = 1
 # and is not the default: from the same states after stage 3 with a prior it cut the rotation error
 # (ddad6 0.269 -> 0.247 deg over 5 runs, stereo 0.047 -> 0.024 over 6) at the same translation, but
 # from no prior the stereo pair's baseline drifted with the depth (2.4 / 5.9 mm -> 16.4 / 12.9 mm,
-# 0.060 deg over issue 14's 0.05). `--set train.stages.end_to_end.lr_nets=1e-4` runs it.
+# 0.060 deg over issue 14's 0.05).
 LR_NETS_END_TO_END = 1e-5
+# ... except where every camera starts from a prior (for_a_prior): there stage 4 trains the networks
+# at 1e-4 and holds the rig's size where stage 3 left it. Session 23 (docs/benchmarks.md), from the
+# same states after stage 3, two drives per rig: stereo (6 runs) 4.95 mm / 0.047 deg (three runs over
+# 0.05 deg) -> 5.65 mm / 0.024 deg (none over), ddad6 (5 runs) 0.0411 m / 0.269 deg -> 0.0408 m /
+# 0.252 deg. From no prior the size kept did not stop the stereo baseline drifting in the polish
+# (2.4-6.5 mm -> 9.9-18.8 mm on three runs), so runs without a prior keep the paper's rate.
+LR_NETS_END_TO_END_WITH_PRIOR = 1e-4
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
@@ -140,6 +147,21 @@ def _with_depth_scale(stage: Stage, choice: str) -> Stage:
     if choice == 'fixed' and stage.learn_depth_scale:
         return replace(stage, learn_depth_scale=False, losses=stage.losses - {'temporal'})
     return stage
+
+
+def for_a_prior(stages: list[Stage], train: TrainConfig) -> list[Stage]:
+    """The curriculum of a run whose every camera starts from a prior: stage 4 at
+    LR_NETS_END_TO_END_WITH_PRIOR with the rig's size kept, unless the config sets either."""
+    over = train.stages.get('end_to_end')
+    out = []
+    for stage in stages:
+        if stage.name == 'end_to_end':
+            if not (over and over.lr_nets):
+                stage = replace(stage, settings=replace(stage.settings, lr_nets=LR_NETS_END_TO_END_WITH_PRIOR))
+            if not (over and over.scale):
+                stage = replace(stage, keep_scale=True)
+        out.append(stage)
+    return out
 
 
 def hires_factor(train: TrainConfig) -> int:

@@ -22,7 +22,7 @@ from ..config import Config, resolve_data_path, torch_threads
 from ..sample import Batch, Sample, collate
 from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
-from .curriculum import FINETUNE_STEPS, Stage, build_curriculum
+from .curriculum import FINETUNE_STEPS, Stage, build_curriculum, for_a_prior
 from .distributed import DistContext
 from .frozen_cache import FrozenNetCache
 from .geometry import euler_to_matrix
@@ -115,6 +115,8 @@ class Trainer:
             self._place_from_positions(OPTICAL_IN_BASE)
         if self.unplaced:
             self.model.pose_trans_weight = 0.0
+        if not no_prior and cfg.train.use_extrinsics:  # every camera from a prior: stage 4 (curriculum.py)
+            self.stages = for_a_prior(self.stages, cfg.train)
         self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in self.rig.others if n not in no_prior})
         self.frozen = FrozenNetCache()  # what the frozen nets give each sample
         self.per_image = FrozenNetCache(MAX_IDENTITY_MB)  # what a sample's images alone give (never cleared)
@@ -243,6 +245,10 @@ class Trainer:
                        f'up to {stage.extend_to} steps, while it gains)')
         end = {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
                'end_step': self.global_step, 'reason': reason}
+        if stage.train_depth or stage.train_pose:
+            end['lr_nets'] = s.lr_nets
+        if stage.refines_extrinsics:
+            end['scale'] = 'kept' if stage.keep_scale else 'free'  # stage 4 keeps it from a prior (curriculum.py)
         if stage.learn_depth_scale:
             end['depth_scale'] = {n: round(v, 5) for n, v in self.model.depth_scales().items()}
         return end
