@@ -19,7 +19,7 @@ MAX_TRANSLATION_M = 100.0  # a camera this far from the reference is an exploded
 
 def _copied(state):
     """A copy of a (nested) state dict: tensors cloned, containers rebuilt. copy.deepcopy does the
-    same at about 40x the cost per tensor (65 ms for the networks and their Adam state)."""
+    same at about 6x the cost (125 against 21 ms for the networks and their Adam state, session 23)."""
     if isinstance(state, torch.Tensor):
         return state.detach().clone()
     if isinstance(state, dict):
