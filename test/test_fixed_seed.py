@@ -21,8 +21,8 @@ change began to be checked against the overlap (train.stage2_check): its stages 
 reference within 2e-5, from stage 3 on the rig is a deliberately different one. The tiny rig (no
 prior, so never checked) keeps the reference of the machine that recorded it.
 Session 23: the sample-bag run re-recorded alone when stage 4 from a prior began to train the networks
-at 1e-4 with the rig's size kept (and Adam became fused): its steps up to stage 4 matched the old
-reference within 2.1e-5, the polish after the faster stage-4 step did not (6.3e-4: another state).
+at 1e-4 with the rig's size kept: its steps up to stage 4 matched the old reference within 2e-5 (this
+machine's rounding), the polish after the faster stage-4 step did not (6.3e-4: another state).
 """
 
 import json

@@ -96,24 +96,3 @@ def test_calibrate_saves_the_last_good_state_and_says_it_diverged(tmp_path, caps
     assert report['data_used']['bad_steps']['counts'] == {'a camera translation beyond 100 m': 4}
     assert report['errors_vs_ground_truth']['mean_translation_m'] < 1.0
 
-
-def test_the_trainers_adam_is_fused_on_cpu_and_steps_like_the_reference():
-    """The rig's float64 extrinsics and the networks' float32 weights in one fused optimiser."""
-    from sesc_ros.method.trainer import adam
-
-    g = torch.Generator().manual_seed(0)
-    start = [torch.randn(5, 3, generator=g, dtype=torch.float64), torch.randn(16, 8, 3, 3, generator=g)]
-    grads = [[torch.randn(p.shape, generator=g, dtype=p.dtype) for p in start] for _ in range(5)]
-    runs = []
-    for make in (lambda groups: adam(groups), lambda groups: torch.optim.Adam(groups)):
-        params = [torch.nn.Parameter(p.clone()) for p in start]
-        opt = make([{'params': params[:1], 'lr': 1e-3}, {'params': params[1:], 'lr': 1e-5}])
-        for step in grads:
-            for p, gr in zip(params, step, strict=True):
-                p.grad = gr.clone()
-            opt.step()
-        runs.append((opt, params))
-    (fused, a), (_, b) = runs
-    assert fused.defaults['fused']
-    assert all(torch.allclose(x, y, rtol=0, atol=1e-7) and not torch.equal(x, s) for x, y, s in zip(a, b, start,
-                                                                                                    strict=True))

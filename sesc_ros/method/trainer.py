@@ -54,17 +54,6 @@ POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns
 __all__ = ['Quality', 'Snapshot', 'Trainer']
 
 
-FUSED_DEVICES = ('cpu', 'cuda')  # where torch has a fused Adam kernel for every float dtype
-
-
-def adam(groups: list[dict]) -> torch.optim.Adam:
-    """Adam, fused into one kernel per tensor where torch has one: the per-tensor loop of the
-    default implementation ran a dozen small ops for each of the networks' 110 tensors, 14 ms a
-    step of the 0.5 s stage-4 step here, against 2 ms fused (docs/benchmarks.md "Session 23")."""
-    fused = all(p.device.type in FUSED_DEVICES and p.is_floating_point() for g in groups for p in g['params'])
-    return torch.optim.Adam(groups, fused=fused or None)
-
-
 class Trainer:
     def __init__(self, cfg: Config, names: list[str], source: Sequence[Sample],
                  prior: dict[str, np.ndarray] | None = None, checkpoint_dir: str | Path | None = None,
@@ -188,7 +177,7 @@ class Trainer:
             groups.append({'params': [m.depth_log_scale], 'lr': s.lr_extrinsics})
         if learn_K:
             groups.append({'params': [m.intrinsics_delta], 'lr': self.cfg.train.lr_intrinsics})
-        self.optimizer = torch.optim.SGD(groups) if stage.optimizer == 'sgd' else adam(groups)
+        self.optimizer = torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups)
         self.scheduler = None
         self.ddp = None
         if self.dist.enabled and not stage.full_batch_motion:
