@@ -95,4 +95,3 @@ def test_calibrate_saves_the_last_good_state_and_says_it_diverged(tmp_path, caps
     report = json.loads((tmp_path / 'out' / 'report.json').read_text())
     assert report['data_used']['bad_steps']['counts'] == {'a camera translation beyond 100 m': 4}
     assert report['errors_vs_ground_truth']['mean_translation_m'] < 1.0
-

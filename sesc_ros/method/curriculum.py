@@ -75,7 +75,7 @@ TEMPORAL_SCALES_END_TO_END = 1
 # from no prior the stereo pair's baseline drifted with the depth (2.4 / 5.9 mm -> 16.4 / 12.9 mm,
 # 0.060 deg over issue 14's 0.05).
 LR_NETS_END_TO_END = 1e-5
-# ... except where every camera starts from a prior (for_a_prior): there stage 4 trains the networks
+# ... except where every camera starts from a prior (build_curriculum(prior=True)): there stage 4 trains the networks
 # at 1e-4 and holds the rig's size where stage 3 left it. Session 23 (docs/benchmarks.md), from the
 # same states after stage 3, two drives per rig: stereo (6 runs) 4.95 mm / 0.047 deg (three runs over
 # 0.05 deg) -> 5.65 mm / 0.024 deg (none over), ddad6 (5 runs) 0.0411 m / 0.269 deg -> 0.0408 m /
@@ -149,28 +149,20 @@ def _with_depth_scale(stage: Stage, choice: str) -> Stage:
     return stage
 
 
-def for_a_prior(stages: list[Stage], train: TrainConfig) -> list[Stage]:
-    """The curriculum of a run whose every camera starts from a prior: stage 4 at
-    LR_NETS_END_TO_END_WITH_PRIOR with the rig's size kept, unless the config sets either."""
-    over = train.stages.get('end_to_end')
-    out = []
-    for stage in stages:
-        if stage.name == 'end_to_end':
-            if not (over and over.lr_nets):
-                stage = replace(stage, settings=replace(stage.settings, lr_nets=LR_NETS_END_TO_END_WITH_PRIOR))
-            if not (over and over.scale):
-                stage = replace(stage, keep_scale=True)
-        out.append(stage)
-    return out
-
-
 def hires_factor(train: TrainConfig) -> int:
     """The input pipeline's second resolution, as a multiple of the training one (1: none)."""
     return max([s.settings.resolution for s in build_curriculum(train)] + [1])
 
 
-def build_curriculum(train: TrainConfig) -> list[Stage]:
-    """The table with the config's per-stage overrides applied and skipped stages removed."""
+def _for_a_prior(stage: Stage) -> Stage:
+    """Stage 4's table entry for a run whose every camera starts from a prior (the config still wins)."""
+    settings = replace(stage.settings, lr_nets=LR_NETS_END_TO_END_WITH_PRIOR)
+    return replace(stage, settings=settings, keep_scale=True)
+
+
+def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
+    """The table with the config's per-stage overrides applied and skipped stages removed.
+    ``prior``: every camera starts from a prior, which changes stage 4's entry (_for_a_prior)."""
     for name in list(train.skip_stages) + list(train.stages):
         if name not in STAGE_NAMES:
             raise MethodError(f'train.stages/skip_stages: unknown stage {name!r} (stages: {", ".join(STAGE_NAMES)})')
@@ -182,6 +174,8 @@ def build_curriculum(train: TrainConfig) -> list[Stage]:
             if stage.train_extrinsics and not stage.train_depth:
                 continue
             stage = replace(stage, train_extrinsics=False, losses=stage.losses - {'spatial', 'pose_consistency'})
+        elif prior and stage.name == 'end_to_end':
+            stage = _for_a_prior(stage)
         over = train.stages.get(stage.name)
         settings = stage.settings
         extend_to = 0

@@ -22,7 +22,7 @@ from ..config import Config, resolve_data_path, torch_threads
 from ..sample import Batch, Sample, collate
 from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
-from .curriculum import FINETUNE_STEPS, Stage, build_curriculum, for_a_prior
+from .curriculum import FINETUNE_STEPS, Stage, build_curriculum
 from .distributed import DistContext
 from .frozen_cache import FrozenNetCache
 from .geometry import euler_to_matrix
@@ -78,7 +78,8 @@ class Trainer:
                                 sequences if cfg.train.sequence_residuals else 1)
         self.model = SescModel(cfg, self.rig).to(self.device)
         self.model.init_pose_bias()
-        self.stages: list[Stage] = build_curriculum(cfg.train)
+        no_prior = [n for n in self.rig.others if prior is None or n not in prior]
+        self.stages: list[Stage] = build_curriculum(cfg.train, prior=not no_prior)  # stage 4 (curriculum.py)
         self.source = source
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
         self.stage_index, self.stage_step, self.global_step, self.samples_seen = 0, 0, 0, 0
@@ -91,7 +92,6 @@ class Trainer:
         # holds only at zero offset (measured on the ddad6 drive from no prior: docs/benchmarks.md)
         # ... unless the user gave every camera's position (cameras.<name>.position): those start there
         self.positions = configured_positions(cfg)
-        no_prior = [n for n in self.rig.others if prior is None or n not in prior]
         self.from_positions = no_prior if self.positions else []
         self.unplaced = [n for n in no_prior if n not in self.from_positions]
         self.hand_eye: dict[str, dict] = {}  # per camera placed by hand_eye.py after stage 2: its fit
@@ -104,8 +104,6 @@ class Trainer:
             self._place_from_positions(OPTICAL_IN_BASE)
         if self.unplaced:
             self.model.pose_trans_weight = 0.0
-        if not no_prior and cfg.train.use_extrinsics:  # every camera from a prior: stage 4 (curriculum.py)
-            self.stages = for_a_prior(self.stages, cfg.train)
         self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in self.rig.others if n not in no_prior})
         self.frozen = FrozenNetCache()  # what the frozen nets give each sample
         self.per_image = FrozenNetCache(MAX_IDENTITY_MB)  # what a sample's images alone give (never cleared)
