@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/stage_schedule.py BAG CONFIG [--variant NAME:KEY=VALUE,KEY=VALUE ...]
                                               [--json OUT.json] [--cache START.pt] [--after-stage3]
-                                              [--shared KEY=VALUE ...]
+                                              [--after-stage4] [--shared KEY=VALUE ...]
 
 Stages 1 and 2 run once with the config (their state is kept in ``--cache``, default
 ``<BAG>/after_stage2.pt``, and reused on the next call; the stage-3 state is named after it);
@@ -12,7 +12,9 @@ recording the mean errors against the bag's ground_truth.yaml every 25 steps. Wi
 ``--after-stage3`` stage 3 too runs once with the config (``<BAG>/after_stage3.pt``) and the
 variants differ from stage 4 on: for schedules of stage 4 and the polish, without paying stage 3
 per variant; ``--shared`` overrides apply to the shared stages (e.g. a shorter stage 3: name the
-cache after it). The figures behind docs/benchmarks.md's schedule sections.
+cache after it). ``--after-stage4`` shares stage 4 as well (``<BAG>/after_stage4_seed<N>.pt``, N the
+shared ``train.seed``, which orders stage 4's samples): for variants of the polish alone. The figures
+behind docs/benchmarks.md's schedule sections.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ def main() -> None:
     ap.add_argument('--json', default='')
     ap.add_argument('--after-stage3', action='store_true',
                     help='share stage 3 too (variants that differ in stage 4 and the polish only)')
+    ap.add_argument('--after-stage4', action='store_true',
+                    help='share stage 4 too (variants of the polish; the cache is named after train.seed)')
     ap.add_argument('--shared', action='append', default=[], metavar='KEY=VALUE',
                     help='config override for the shared stages 1-3 (the variants start from the config)')
     args = ap.parse_args()
@@ -73,7 +77,7 @@ def main() -> None:
         print(f'stages 1-2: {trainer.global_step} steps, {time.perf_counter() - t0:.0f} s, '
               f'error {_errors(trainer, gt, ref)}', flush=True)
         trainer.save_checkpoint(cache)
-    if args.after_stage3:
+    if args.after_stage3 or args.after_stage4:
         cache3 = cache.with_name(cache.name.replace('stage2', 'stage3'))
         if not cache3.exists():
             trainer = Trainer(ing.cfg, names, ing.samples, prior=prior)
@@ -85,6 +89,18 @@ def main() -> None:
                   f'error {_errors(trainer, gt, ref)}', flush=True)
             trainer.save_checkpoint(cache3)
         cache = cache3
+    if args.after_stage4:
+        cache4 = cache.with_name(cache.name.replace('stage3', 'stage4').replace('.pt', f'_seed{cfg.train.seed}.pt'))
+        if not cache4.exists():
+            trainer = Trainer(ing.cfg, names, ing.samples, prior=prior)
+            trainer.load_checkpoint(cache)
+            t0 = time.perf_counter()
+            while trainer.stage.name == 'end_to_end' and not trainer.finished:
+                trainer.step()
+            print(f'stage 4: {trainer.stage_ends[-1]["steps"]} steps, {time.perf_counter() - t0:.0f} s, '
+                  f'error {_errors(trainer, gt, ref)}', flush=True)
+            trainer.save_checkpoint(cache4)
+        cache = cache4
     results = {}
     for name, overrides in specs:
         vcfg = replace(ing.cfg, train=load_config(args.config, overrides).train)  # cameras as resolved

@@ -23,6 +23,9 @@ prior, so never checked) keeps the reference of the machine that recorded it.
 Session 23: the sample-bag run re-recorded alone when stage 4 from a prior began to train the networks
 at 1e-4 with the rig's size kept: its steps up to stage 4 matched the old reference within 2e-5 (this
 machine's rounding), the polish after the faster stage-4 step did not (6.3e-4: another state).
+Session 24: the sample-bag run re-recorded alone when the polish from a prior began to move the
+extrinsics at 3e-3: every step's losses matched the old reference exactly, the final extrinsics
+(after the polish's update) did not.
 """
 
 import json

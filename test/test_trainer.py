@@ -459,9 +459,25 @@ def test_stage_2_turns_the_cameras_about_their_own_centres_unless_told_to_keep_t
 
 
 def test_stage_4_from_a_prior_trains_the_nets_faster_at_the_rigs_size_and_the_config_wins(tiny_config):
-    """Every camera from a prior: stage 4 at 1e-4 with the rig's size held; from no prior the paper's
-    1e-5 with the size free; an explicit train.stages.end_to_end.lr_nets / scale is kept either way."""
-    from sesc_ros.method.curriculum import LR_NETS_END_TO_END, LR_NETS_END_TO_END_WITH_PRIOR
+    """Every camera from a prior: stage 4 at 1e-4 with the rig's size held and the polish at 3e-3; from
+    no prior the paper's 1e-5 with the size free and the polish at 1e-3; an explicit
+    train.stages.end_to_end.lr_nets / scale (polish.lr_extrinsics) is kept either way."""
+    from sesc_ros.config import TrainConfig, config_from_dict
+    from sesc_ros.method.curriculum import (
+        LR_NETS_END_TO_END,
+        LR_NETS_END_TO_END_WITH_PRIOR,
+        LR_POLISH_WITH_PRIOR,
+        STAGES,
+        build_curriculum,
+    )
+
+    def polish_rate(prior, **stages):
+        train = config_from_dict({'train': {'stages': stages}}).train if stages else TrainConfig()
+        return next(s for s in build_curriculum(train, prior) if s.name == 'polish').settings.lr_extrinsics
+
+    table = next(s for s in STAGES if s.name == 'polish').settings.lr_extrinsics
+    assert polish_rate(True) == LR_POLISH_WITH_PRIOR > polish_rate(False) == table
+    assert polish_rate(True, polish={'lr_extrinsics': 2e-3}) == 2e-3
 
     def stage_4(prior, **end_to_end):
         stages = {**SHORT, 'end_to_end': {**SHORT['end_to_end'], **end_to_end}}
@@ -479,6 +495,8 @@ def test_stage_4_from_a_prior_trains_the_nets_faster_at_the_rigs_size_and_the_co
     tr.step()  # its end says how it ran (report.json data_used.stages)
     end = next(e for e in tr.stage_ends if e['stage'] == 'end_to_end')
     assert end['lr_nets'] == LR_NETS_END_TO_END_WITH_PRIOR and end['scale'] == 'kept'
+    assert 'lr_extrinsics' in end
+    assert next(s for s in tr.stages if s.name == 'polish').settings.lr_extrinsics == LR_POLISH_WITH_PRIOR
     _, s4 = stage_4(None)
     assert s4.settings.lr_nets == LR_NETS_END_TO_END and not s4.keep_scale
     partial = _spread_prior()

@@ -82,6 +82,13 @@ LR_NETS_END_TO_END = 1e-5
 # 0.252 deg. From no prior the size kept did not stop the stereo baseline drifting in the polish
 # (2.4-6.5 mm -> 9.9-18.8 mm on three runs), so runs without a prior keep the paper's rate.
 LR_NETS_END_TO_END_WITH_PRIOR = 1e-4
+# ... and the polish after it moves the extrinsics at 3e-3 instead of 1e-3. Session 24
+# (docs/benchmarks.md), from the same states after that stage 4, training seed 0: ddad6 (seeds 7, 13)
+# 0.0338 / 0.0483 m -> 0.0237 / 0.0328 m at the same rotation (along-track z 33 -> 18.5 mm), where the
+# polish at 1e-3 hit its 400-step cap with the translation still falling (1200 steps at 1e-3 reached
+# 0.025 / 0.029 m); the stereo pair (seeds 8, 9) 4.0 / 3.7 mm -> 4.9 / 3.5 mm, its polish still ending
+# on its tolerance after about 340 steps. Not measured from no prior, which keeps 1e-3.
+LR_POLISH_WITH_PRIOR = 3e-3
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),
@@ -155,14 +162,19 @@ def hires_factor(train: TrainConfig) -> int:
 
 
 def _for_a_prior(stage: Stage) -> Stage:
-    """Stage 4's table entry for a run whose every camera starts from a prior (the config still wins)."""
-    settings = replace(stage.settings, lr_nets=LR_NETS_END_TO_END_WITH_PRIOR)
-    return replace(stage, settings=settings, keep_scale=True)
+    """Stage 4's and the polish's table entries for a run whose every camera starts from a prior (the
+    config still wins): stage 4 trains the networks faster at the rig's size, the polish moves faster."""
+    if stage.name == 'end_to_end':
+        settings = replace(stage.settings, lr_nets=LR_NETS_END_TO_END_WITH_PRIOR)
+        return replace(stage, settings=settings, keep_scale=True)
+    if stage.name == 'polish':
+        return replace(stage, settings=replace(stage.settings, lr_extrinsics=LR_POLISH_WITH_PRIOR))
+    return stage
 
 
 def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
     """The table with the config's per-stage overrides applied and skipped stages removed.
-    ``prior``: every camera starts from a prior, which changes stage 4's entry (_for_a_prior)."""
+    ``prior``: every camera starts from a prior, which changes stage 4's and the polish's entries (_for_a_prior)."""
     for name in list(train.skip_stages) + list(train.stages):
         if name not in STAGE_NAMES:
             raise MethodError(f'train.stages/skip_stages: unknown stage {name!r} (stages: {", ".join(STAGE_NAMES)})')
@@ -174,7 +186,7 @@ def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
             if stage.train_extrinsics and not stage.train_depth:
                 continue
             stage = replace(stage, train_extrinsics=False, losses=stage.losses - {'spatial', 'pose_consistency'})
-        elif prior and stage.name == 'end_to_end':
+        elif prior:
             stage = _for_a_prior(stage)
         over = train.stages.get(stage.name)
         settings = stage.settings

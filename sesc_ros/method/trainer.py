@@ -236,6 +236,7 @@ class Trainer:
             end['lr_nets'] = s.lr_nets
         if stage.refines_extrinsics:
             end['scale'] = 'kept' if stage.keep_scale else 'free'  # stage 4 keeps it from a prior (curriculum.py)
+            end['lr_extrinsics'] = s.lr_extrinsics  # the polish's is higher from a prior
         if stage.learn_depth_scale:
             end['depth_scale'] = {n: round(v, 5) for n, v in self.model.depth_scales().items()}
         return end
