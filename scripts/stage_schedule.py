@@ -41,6 +41,17 @@ def _errors(trainer: Trainer, gt, reference: str) -> tuple[float, float]:
     return mean_errors(extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), reference))
 
 
+def _shared_stage(trainer: Trainer, start: Path, end: Path, stage: str, gt, reference: str) -> None:
+    """Run ``stage`` once from the state in ``start`` and keep the state at its end in ``end``."""
+    trainer.load_checkpoint(start)
+    t0 = time.perf_counter()
+    while trainer.stage.name == stage and not trainer.finished:
+        trainer.step()
+    print(f'{stage}: {trainer.stage_ends[-1]["steps"]} steps, {time.perf_counter() - t0:.0f} s, '
+          f'error {_errors(trainer, gt, reference)}', flush=True)
+    trainer.save_checkpoint(end)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument('bag')
@@ -80,26 +91,12 @@ def main() -> None:
     if args.after_stage3 or args.after_stage4:
         cache3 = cache.with_name(cache.name.replace('stage2', 'stage3'))
         if not cache3.exists():
-            trainer = Trainer(ing.cfg, names, ing.samples, prior=prior)
-            trainer.load_checkpoint(cache)
-            t0 = time.perf_counter()
-            while trainer.stage.name == 'extrinsics' and not trainer.finished:
-                trainer.step()
-            print(f'stage 3: {trainer.stage_ends[-1]["steps"]} steps, {time.perf_counter() - t0:.0f} s, '
-                  f'error {_errors(trainer, gt, ref)}', flush=True)
-            trainer.save_checkpoint(cache3)
+            _shared_stage(Trainer(ing.cfg, names, ing.samples, prior=prior), cache, cache3, 'extrinsics', gt, ref)
         cache = cache3
     if args.after_stage4:
         cache4 = cache.with_name(cache.name.replace('stage3', 'stage4').replace('.pt', f'_seed{cfg.train.seed}.pt'))
         if not cache4.exists():
-            trainer = Trainer(ing.cfg, names, ing.samples, prior=prior)
-            trainer.load_checkpoint(cache)
-            t0 = time.perf_counter()
-            while trainer.stage.name == 'end_to_end' and not trainer.finished:
-                trainer.step()
-            print(f'stage 4: {trainer.stage_ends[-1]["steps"]} steps, {time.perf_counter() - t0:.0f} s, '
-                  f'error {_errors(trainer, gt, ref)}', flush=True)
-            trainer.save_checkpoint(cache4)
+            _shared_stage(Trainer(ing.cfg, names, ing.samples, prior=prior), cache, cache4, 'end_to_end', gt, ref)
         cache = cache4
     results = {}
     for name, overrides in specs:
