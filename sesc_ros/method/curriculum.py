@@ -75,8 +75,8 @@ TEMPORAL_SCALES_END_TO_END = 1
 # from no prior the stereo pair's baseline drifted with the depth (2.4 / 5.9 mm -> 16.4 / 12.9 mm,
 # 0.060 deg over issue 14's 0.05).
 LR_NETS_END_TO_END = 1e-5
-# ... except where every camera starts from a prior (build_curriculum(prior=True)): there stage 4 trains the networks
-# at 1e-4 and holds the rig's size where stage 3 left it. Session 23 (docs/benchmarks.md), from the
+# ... except where every camera starts from a prior (build_curriculum(prior=True)): there stage 4
+# trains the networks at 1e-4 and holds the rig's size where stage 3 left it. Session 23 (docs/benchmarks.md), from the
 # same states after stage 3, two drives per rig: stereo (6 runs) 4.95 mm / 0.047 deg (three runs over
 # 0.05 deg) -> 5.65 mm / 0.024 deg (none over), ddad6 (5 runs) 0.0411 m / 0.269 deg -> 0.0408 m /
 # 0.252 deg. From no prior the size kept did not stop the stereo baseline drifting in the polish

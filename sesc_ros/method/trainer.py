@@ -79,7 +79,7 @@ class Trainer:
         self.model = SescModel(cfg, self.rig).to(self.device)
         self.model.init_pose_bias()
         no_prior = [n for n in self.rig.others if prior is None or n not in prior]
-        self.stages: list[Stage] = build_curriculum(cfg.train, prior=not no_prior)  # stage 4 (curriculum.py)
+        self.stages: list[Stage] = build_curriculum(cfg.train, prior=not no_prior)  # stage 4, polish (curriculum.py)
         self.source = source
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
         self.stage_index, self.stage_step, self.global_step, self.samples_seen = 0, 0, 0, 0
