@@ -76,18 +76,20 @@ TEMPORAL_SCALES_END_TO_END = 1
 # 0.060 deg over issue 14's 0.05).
 LR_NETS_END_TO_END = 1e-5
 # ... except where every camera starts from a prior (build_curriculum(prior=True)): there stage 4
-# trains the networks at 1e-4 and holds the rig's size where stage 3 left it. Session 23 (docs/benchmarks.md), from the
-# same states after stage 3, two drives per rig: stereo (6 runs) 4.95 mm / 0.047 deg (three runs over
-# 0.05 deg) -> 5.65 mm / 0.024 deg (none over), ddad6 (5 runs) 0.0411 m / 0.269 deg -> 0.0408 m /
-# 0.252 deg. From no prior the size kept did not stop the stereo baseline drifting in the polish
-# (2.4-6.5 mm -> 9.9-18.8 mm on three runs), so runs without a prior keep the paper's rate.
+# trains the networks at 1e-4 and holds the rig's size where stage 3 left it. Session 23
+# (docs/benchmarks.md), from the same states after stage 3, two drives per rig: stereo (6 runs)
+# 4.95 mm / 0.047 deg (three runs over 0.05 deg) -> 5.65 mm / 0.024 deg (none over), ddad6 (5 runs)
+# 0.0411 m / 0.269 deg -> 0.0408 m / 0.252 deg. From no prior the size kept did not stop the stereo
+# baseline drifting in the polish (2.4-6.5 mm -> 9.9-18.8 mm on three runs), so runs without a prior
+# keep the paper's rate.
 LR_NETS_END_TO_END_WITH_PRIOR = 1e-4
 # ... and the polish after it moves the extrinsics at 3e-3 instead of 1e-3. Session 24
 # (docs/benchmarks.md), from the same states after that stage 4, training seed 0: ddad6 (seeds 7, 13)
-# 0.0338 / 0.0483 m -> 0.0237 / 0.0328 m at the same rotation (along-track z 33 -> 18.5 mm), where the
-# polish at 1e-3 hit its 400-step cap with the translation still falling (1200 steps at 1e-3 reached
-# 0.025 / 0.029 m); the stereo pair (seeds 8, 9) 4.0 / 3.7 mm -> 4.9 / 3.5 mm, its polish still ending
-# on its tolerance after about 340 steps. Not measured from no prior, which keeps 1e-3.
+# 0.0338 / 0.0483 m -> 0.0237 / 0.0328 m, rotation 0.236 / 0.150 -> 0.230 / 0.150 deg (along-track z
+# 33 -> 18.5 mm), where the polish at 1e-3 hit its 400-step cap with the translation still falling
+# (1200 steps at 1e-3 reached 0.025 / 0.029 m); the stereo pair (seeds 8, 9) 4.0 / 3.7 mm -> 4.9 /
+# 3.5 mm, its polish still ending on its tolerance after about 340 steps. Training seed 1 on seed 7:
+# 0.0372 -> 0.0269 m, but 0.249 -> 0.276 deg. Not measured from no prior, which keeps 1e-3.
 LR_POLISH_WITH_PRIOR = 3e-3
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
