@@ -108,3 +108,14 @@ def test_curvature_from_each_cameras_own_part_equals_the_whole_objectives(tiny_c
     assert H.abs().max() > 0
     # float32 rounding over a 0.1-deg secant: about 1e-4 of the largest entry
     assert torch.allclose(H, full, rtol=1e-3, atol=1e-3 * float(full.abs().max())), (H - full).abs().max()
+
+    # the temporal term's identity reprojection, computed once with the chunk (as frozen_outputs does),
+    # is the one every evaluation uses, and gives the same objective as computing it in the term
+    def value(identity):
+        torch.manual_seed(0)  # the term's tie-breaking noise
+        theta = torch.full((objective.p,), 1e-3, dtype=torch.float64)
+        return FrozenObjective(model, [(batch, Forward([depth], poses, identity))], 0, 1, True).value(theta)
+
+    identity = SescModel.identity_errors(batch.images)
+    assert value(identity) == pytest.approx(value(None), rel=1e-6)
+    assert value(torch.zeros_like(identity)) < 0.9 * value(None)  # carried, not recomputed

@@ -124,13 +124,18 @@ def evaluating(model: SescModel) -> Iterator[None]:
 
 
 def frozen_outputs(model: SescModel, samples: list[Sample], device: torch.device, poses: bool,
-                   resolution: int) -> list[tuple[Batch, Forward]]:
-    """The networks' depth (and with ``poses`` ego-motion) for ``samples``, in chunks, without gradients."""
+                   resolution: int, identity: bool = False) -> list[tuple[Batch, Forward]]:
+    """The networks' depth (and with ``poses`` ego-motion) for ``samples``, in chunks, without gradients;
+    with ``identity`` also the temporal term's identity reprojection error, which depends on the images
+    alone: every later evaluation of that term reuses it."""
     chunks = []
     with torch.no_grad():
         for a in range(0, len(samples), CHUNK):
             batch = collate(samples[a:a + CHUNK], device, with_hires=resolution > 1)
-            chunks.append((batch, model(batch, with_depth=True, grad_pose=False, grad_depth=False, with_poses=poses)))
+            out = model(batch, with_depth=True, grad_pose=False, grad_depth=False, with_poses=poses)
+            if identity:
+                out.identity = SescModel.identity_errors(batch.images)
+            chunks.append((batch, out))
     return chunks
 
 
@@ -159,7 +164,7 @@ class FrozenObjective:
         if self.depth_scale:
             B, N = batch.size
             factor = theta[..., 6 * self.n].exp().expand(B).repeat_interleave(N).float()  # rows sample-major
-            out = Forward([out.depth[0] * factor[:, None, None, None]], out.poses)
+            out = Forward([out.depth[0] * factor[:, None, None, None]], out.poses, out.identity)
             terms = terms | ({'temporal'} if camera is None else set())
         targets = None
         if camera is not None:
@@ -257,8 +262,9 @@ def photometric_uncertainty(model: SescModel, samples: Sequence[Sample], device:
         return None
     poses = spatial_frames != 1 or depth_scale
     with evaluating(model):
-        grad = frozen_outputs(model, spread_samples(samples, count, min_speed), device, poses, resolution)
-        curv = frozen_outputs(model, spread_samples(samples, curvature_count, min_speed), device, poses, resolution)
+        grad = frozen_outputs(model, spread_samples(samples, count, min_speed), device, poses, resolution, depth_scale)
+        curv = frozen_outputs(model, spread_samples(samples, curvature_count, min_speed), device, poses, resolution,
+                              depth_scale)
         return uncertainty_from_outputs(model, grad, curv, spatial_frames, resolution, rot_step, pos_step, depth_scale)
 
 
