@@ -7,7 +7,8 @@ Each variant is a trainer of its own with the stage's per-sample caches filled (
 are); the variants take turns, ``--steps`` timed steps each, for ``--rounds`` rounds, so that the
 shared machine's drift falls on all of them alike. Keys are the stage's own settings
 (``train.stages.STAGE.KEY``), e.g. ``--variant both:temporal_scales=2 --variant finest:temporal_scales=1``:
-the figures behind docs/benchmarks.md's "Session 18" step table.
+the figures behind docs/benchmarks.md's "Session 18" step table. A variant with its own
+``resolution`` (the polish above the training resolution) gets the bag ingested at that resolution.
 """
 
 from __future__ import annotations
@@ -37,11 +38,15 @@ def main() -> None:
     ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--steps', type=int, default=15)
     args = ap.parse_args()
-    ing = ingest_bag(args.bag, load_config(args.config), progress=False)
+    ingested = {}  # samples carry their frames at one second resolution: one ingest per resolution
     trainers = {}
     for spec in args.variant:
         name, changes = _settings(spec, args.config, args.stage)
-        trainers[name] = single_stage_trainer(ing, args.stage, 10**6, **changes)  # never ends while it is timed
+        f = changes.get('resolution', 0)
+        if f not in ingested:
+            sets = [f'train.stages.{args.stage}.resolution={f}'] if f > 1 else []
+            ingested[f] = ingest_bag(args.bag, load_config(args.config, sets), progress=False)
+        trainers[name] = single_stage_trainer(ingested[f], args.stage, 10**6, **changes)  # never ends while timed
     times = alternated_step_times(trainers, args.rounds, args.steps)
     for name, values in times.items():
         print(f'{args.stage} {name:<16} ' + ' / '.join(f'{v:.3f}' for v in values) + ' s/step', flush=True)
