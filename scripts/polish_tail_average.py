@@ -18,29 +18,17 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from sesc_ros.calibrate import choose_prior, ground_truth_for, ingest_bag
 from sesc_ros.config import load_config
-from sesc_ros.method.convergence import ConvergenceMonitor, _mean_pose
+from sesc_ros.method.convergence import ConvergenceMonitor, mean_extrinsics
 from sesc_ros.method.curriculum import Stage, build_curriculum
 from sesc_ros.method.trainer import Trainer
 from sesc_ros.outputs.evaluation import extrinsic_errors, mean_abs_axis_errors, mean_errors
 from sesc_ros.outputs.groundtruth import read_ground_truth
-
-
-def _tail_mean(history: list[dict[str, np.ndarray]], end: int, tail: int) -> dict[str, np.ndarray]:
-    """Each camera's mean pose over steps (end - tail, end] of ``history`` (index 0 = step 1)."""
-    steps = history[max(0, end - tail):end]
-    out = {}
-    for n in steps[-1]:
-        R, t = _mean_pose([h[n] for h in steps])
-        out[n] = np.eye(4)
-        out[n][:3, :3], out[n][:3, 3] = R, t
-    return out
 
 
 def _default_stop(stage: Stage, history: list[dict[str, np.ndarray]], window: int) -> int:
@@ -70,7 +58,7 @@ def main() -> None:
     cap = [f'train.stages.polish.steps={args.steps or default.settings.steps}'] if args.to_cap else []
     sets = ['train.uncertainty_samples=0', *args.sets, *cap]
     ing = ingest_bag(args.bag, load_config(args.config, sets), progress=False)
-    cfg = replace(ing.cfg, train=load_config(args.config, sets).train)
+    cfg = ing.cfg
     gt = ground_truth_for(read_ground_truth(Path(args.bag) / 'ground_truth.yaml'), ing.cams)
     names = [c.name for c in cfg.cameras]
     ref = cfg.reference_name
@@ -82,9 +70,9 @@ def main() -> None:
     while not tr.finished:
         tr.step()
     history = [row['extrinsics'] for row in list(tr.log)[start:] if row['stage'] == 'polish']
-    ended = extrinsic_errors(tr.snapshot().extrinsics, gt.extrinsics(), ref)
+    m_end, d_end = mean_errors(extrinsic_errors(tr.snapshot().extrinsics, gt.extrinsics(), ref))
     print(f'polish: {tr.stage_ends[-1]["steps"]} steps; trainer end (mean of last {cfg.train.window}): '
-          f'{mean_errors(ended)[0]:.4f} m / {mean_errors(ended)[1]:.3f} deg', flush=True)
+          f'{m_end:.4f} m / {d_end:.3f} deg', flush=True)
     steps = len(history)
     stop = _default_stop(default, history, cfg.train.window) if args.to_cap else steps
     if args.to_cap:
@@ -98,7 +86,7 @@ def main() -> None:
         for tail in tails:
             if tail > end:
                 continue
-            errs = extrinsic_errors(_tail_mean(history, end, tail), gt.extrinsics(), ref)
+            errs = extrinsic_errors(mean_extrinsics(history[end - tail:end]), gt.extrinsics(), ref)
             m, d = mean_errors(errs)
             axes = mean_abs_axis_errors(errs)
             results['rows'].append({'end': end, 'tail': tail, 'm': m, 'deg': d, 'axes_m': axes,

@@ -69,13 +69,7 @@ class ConvergenceMonitor:
 
     def window_mean(self) -> dict[str, np.ndarray]:
         """Each camera's mean pose (4, 4) over the last ``window`` steps (empty before any step)."""
-        steps = list(self.history)[-self.window:]
-        out = {}
-        for n in steps[-1] if steps else []:
-            R, t = _mean_pose([h[n] for h in steps])
-            out[n] = np.eye(4)
-            out[n][:3, :3], out[n][:3, 3] = R, t
-        return out
+        return mean_extrinsics(list(self.history)[-self.window:])
 
     def stage_converged(self, stage: Stage, stage_step: int) -> bool:
         """A stage that trains the extrinsics may stop once, after its minimum, the mean pose of
@@ -112,6 +106,16 @@ class ConvergenceMonitor:
             q.mean_speed = float(np.abs(m[:, 0]).mean())
             q.turning_fraction = float((np.abs(m[:, 1]) > TURNING_YAW_RATE).mean())
         return q
+
+
+def mean_extrinsics(steps: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Each camera's mean pose (4, 4) over ``steps`` of extrinsics (empty for no steps)."""
+    out = {}
+    for n in steps[-1] if steps else []:
+        R, t = _mean_pose([h[n] for h in steps])
+        out[n] = np.eye(4)
+        out[n][:3, :3], out[n][:3, 3] = R, t
+    return out
 
 
 def _mean_pose(poses: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
