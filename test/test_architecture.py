@@ -10,6 +10,7 @@ PKG = Path(__file__).resolve().parents[1] / 'sesc_ros'
 # A unit may import itself or a unit of a lower layer, never one of its own layer or above.
 LAYERS = {
     'config': 0, 'sample': 0, 'transforms': 0, 'progress': 0,  # plain data and helpers everyone shares
+    'allocator': 0,                                            # process settings made on import
     'method': 1, 'ingest': 1,                                  # the method; getting data in
     'outputs': 2,                                              # files and metrics of a result (reads Snapshot)
     'sim': 3, 'datasets': 3,                                   # bag producers
