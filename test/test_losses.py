@@ -323,6 +323,20 @@ def test_the_hand_written_box_filter_backward_is_the_exact_adjoint():
     assert torch.equal(_box3_padded(x), _box3(F.pad(x, (1, 1, 1, 1), mode='reflect')))
 
 
+def test_the_photometric_errors_padded_buffers_hold_the_bits_of_pad_of_cat():
+    """The fused error writes its box filters' inputs into padded buffers in place of
+    ``F.pad(torch.cat(parts))``: the same bits, so the loss and gradient are those of the plain composition."""
+    from sesc_ros.method.losses.photometric import _padded_buffer, _reflect_border_, _zero_border_
+
+    parts = [torch.rand(2, 3, 6, 9) for _ in range(3)]
+    for pad, fill, mode in ((1, _reflect_border_, 'reflect'), (2, lambda b: _zero_border_(b, 2), 'constant')):
+        buf, inner = _padded_buffer(parts[0], 9, pad)
+        buf.fill_(float('nan'))  # nothing of the unfilled buffer may survive
+        for i, part in enumerate(parts):
+            inner[:, 3 * i:3 * i + 3] = part
+        assert torch.equal(fill(buf), F.pad(torch.cat(parts, 1), (pad,) * 4, mode=mode))
+
+
 def test_the_spatial_term_at_twice_the_resolution_is_the_same_term_on_resized_inputs(tiny_config):
     """resolution 2 (the polish above the training resolution): the samples' frames at 2x, the
     frozen depth resized to it, K scaled and the ego-motion as it is, exactly as a 2x model computes it."""

@@ -45,7 +45,11 @@ class _ReflectBox3(torch.autograd.Function):
 
 def _box3_padded_adjoint(g: Tensor) -> Tensor:
     """The adjoint of ``_box3_padded``: a box filter of the zero-padded ``g``, the reflected border folded back."""
-    gp = _box3(F.pad(g, (2, 2, 2, 2)))  # gradient w.r.t. the padded input, (.., H + 2, W + 2)
+    return _fold_reflected_border(_box3(F.pad(g, (2, 2, 2, 2))))
+
+
+def _fold_reflected_border(gp: Tensor) -> Tensor:
+    """The gradient w.r.t. the reflection-padded input, (.., H + 2, W + 2) -> the input's (.., H, W)."""
     gx = gp[..., 1:-1, 1:-1].clone()
     # padded row 0 is input row 1, padded row H + 1 is input row H - 2 (likewise columns, corners)
     gx[..., 1, :] += gp[..., 0, 1:-1]
@@ -57,6 +61,33 @@ def _box3_padded_adjoint(g: Tensor) -> Tensor:
     gx[..., -2, 1] += gp[..., -1, 0]
     gx[..., -2, -2] += gp[..., -1, -1]
     return gx
+
+
+def _padded_buffer(like: Tensor, channels: int, pad: int) -> tuple[Tensor, Tensor]:
+    """An unfilled (B, channels, H + 2 pad, W + 2 pad) tensor and the view of its interior, where the
+    parts of a box filter's input are written in place: the same bits as ``F.pad(torch.cat(parts))``
+    without the concatenated copy and the padded one (the step's largest tensors; memory-bound)."""
+    B, _, H, W = like.shape
+    buf = like.new_empty(B, channels, H + 2 * pad, W + 2 * pad)
+    return buf, buf[..., pad:-pad, pad:-pad]
+
+
+def _reflect_border_(buf: Tensor) -> Tensor:
+    """Fill a 1-pixel border from the interior as ``F.pad(.., mode='reflect')`` does (rows, then
+    columns over every row, which sets the corners)."""
+    buf[..., 0, 1:-1] = buf[..., 2, 1:-1]
+    buf[..., -1, 1:-1] = buf[..., -3, 1:-1]
+    buf[..., :, 0] = buf[..., :, 2]
+    buf[..., :, -1] = buf[..., :, -3]
+    return buf
+
+
+def _zero_border_(buf: Tensor, pad: int) -> Tensor:
+    buf[..., :pad, :].zero_()
+    buf[..., -pad:, :].zero_()
+    buf[..., pad:-pad, :pad].zero_()
+    buf[..., pad:-pad, -pad:].zero_()
+    return buf
 
 
 def _box3_padded(x: Tensor) -> Tensor:
@@ -103,7 +134,11 @@ class _PhotometricError(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: Tensor, y: Tensor, mu_y: Tensor, yy: Tensor) -> Tensor:  # type: ignore[override]
         C = x.shape[1]
-        mu_x, xx, xy = _box3_padded(torch.cat([x, x * x, x * y], 1)).split(C, 1)
+        buf, inner = _padded_buffer(x, 3 * C, 1)  # [x, x^2, x y], reflection-padded
+        inner[:, :C] = x
+        torch.mul(x, x, out=inner[:, C:2 * C])
+        torch.mul(x, y, out=inner[:, 2 * C:])
+        mu_x, xx, xy = _box3(_reflect_border_(buf)).split(C, 1)
         ab = mu_x * mu_y
         n1 = (2 * ab).add_(C1)                    # 2 mu_x mu_y + C1
         n2 = (xy - ab).mul_(2).add_(C2)           # 2 sigma_xy + C2
@@ -126,10 +161,15 @@ class _PhotometricError(torch.autograd.Function):
         C = x.shape[1]
         g_n = (g * (-0.85 / (2 * C))).mul(inside).div_(d)  # of n = n1 n2 (SSIM = n / d)
         g_d = -(g_n * r)
-        g_n1, g_n2, g_d1, g_d2 = g_n * n2, g_n * n1, g_d * d2, g_d * d1
-        g_mu = (g_n1 - g_n2).mul_(mu_y).add_((g_d1 - g_d2).mul_(mu_x)).mul_(2)
-        # the box filter's inputs were x, x^2 and x y: mu_x, xx (through d2) and xy (through n2)
-        g_x, g_xx, g_xy = _box3_padded_adjoint(torch.cat([g_mu, g_d2, g_n2.mul_(2)], 1)).split(C, 1)
+        # the box filter's inputs were x, x^2 and x y: mu_x, xx (through d2) and xy (through n2); their
+        # gradients go straight into the zero-padded input of the box filter's adjoint
+        buf, inner = _padded_buffer(x, 3 * C, 2)
+        g_mu, g_d2 = inner[:, :C], inner[:, C:2 * C]
+        g_n1, g_n2, g_d1 = g_n * n2, g_n * n1, g_d * d2
+        torch.mul(g_d, d1, out=g_d2)
+        torch.mul((g_n1 - g_n2).mul_(mu_y).add_((g_d1 - g_d2).mul_(mu_x)), 2, out=g_mu)
+        torch.mul(g_n2, 2, out=inner[:, 2 * C:])
+        g_x, g_xx, g_xy = _fold_reflected_border(_box3(_zero_border_(buf, 2))).split(C, 1)
         g_l1 = diff.sign().mul_(g * (0.15 / C))  # saved tensors stay intact (retain_graph)
         return g_x.add_(g_xx.mul_(x).mul_(2)).add_(g_xy.mul_(y)).add_(g_l1), None, None, None
 
