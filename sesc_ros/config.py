@@ -88,6 +88,8 @@ class StageConfig:
                                            # spatio-temporal pairs, no pose net); 0 = t-1, t, t+1
     scale: str = ''                        # kept | free: whether the stage may change the rig's size
                                            # (RMS camera distance); '' = the table's (free everywhere)
+    rotations: str = ''                    # held | free: whether the stage may turn the cameras (held:
+                                           # translations alone); '' = the table's (free everywhere)
     resolution: int = 0                    # 2 / 4: the spatial term at that multiple of the training
                                            # resolution (frozen networks' depth resized; the polish
                                            # only); 0 = the training resolution

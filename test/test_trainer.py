@@ -258,6 +258,34 @@ def test_a_polish_with_the_scale_kept_holds_the_rigs_size_and_the_default_does_n
     assert abs(after - size) > 1e-4
 
 
+def test_a_polish_with_the_rotations_held_moves_the_positions_alone(tiny_config):
+    """rotations held: the polish may shift the cameras but not turn them (on ddad6 the frozen depth's
+    spatial term turned the rear cameras while it fixed the translations)."""
+    def polished(rotations):
+        polish = {'steps': 6, 'lr_extrinsics': 2e-2, 'spatial_frames': 1,
+                  **({'rotations': rotations} if rotations else {})}
+        cfg = tiny_config(CAMS, {'stages': {**SHORT, 'polish': polish}, 'checkpoint_every': 0, 'stage2_guard': False})
+        tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=_spread_prior())
+        while tr.stage.name != 'polish':
+            tr.step()
+        start = tr.rig.as_numpy()['left']
+        while not tr.finished:
+            tr.step()
+        end = tr.rig.as_numpy()['left']
+        return np.abs(end[:3, :3] - start[:3, :3]).max(), np.linalg.norm(end[:3, 3] - start[:3, 3])
+
+    from sesc_ros.config import load_config
+    from sesc_ros.method.curriculum import build_curriculum
+    from sesc_ros.method.errors import MethodError
+
+    turned, moved = polished('held')
+    assert turned < 1e-12 and moved > 1e-3  # (the window's mean pose rounds in the last bit)
+    turned, moved = polished('')  # the default: free
+    assert turned > 1e-6 and moved > 1e-3
+    with pytest.raises(MethodError, match='rotations'):
+        build_curriculum(load_config(None, ['train.stages.polish.rotations=fixed']).train)
+
+
 def test_a_stage_whose_extrinsics_stop_moving_ends_early_and_says_why(tiny_config):
     still = {'steps': 40, 'min_steps': 10, 'tol_deg': 0.5, 'tol_m': 0.5, 'lr_extrinsics': 1e-9}
     tr = _trainer(tiny_config, window=5, stages={**SHORT, 'monodepth': {'steps': 12, 'min_steps': 2, 'tol_deg': 1.0},

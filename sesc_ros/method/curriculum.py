@@ -28,6 +28,7 @@ class Stage:
     keep_scale: bool = False         # hold the rig's size (RMS camera distance from the reference) where the
     #                                  stage found it: frozen depth and same-time views cannot tell a depth
     #                                  scale error from a rig scale error, only the velocity can (stages 3-4)
+    hold_rotations: bool = False     # the stage moves the cameras' positions alone, their rotations held
     learn_depth_scale: bool = False  # the frozen depth times a learned scale per camera, set by the temporal
     #                                  term (metric through the velocity): the spatial term then sets every
     #                                  baseline at the velocity's scale, not at the frozen depth's
@@ -197,10 +198,10 @@ def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
             settings = replace(settings, steps=FINETUNE_STEPS)
             if train.finetune_min_yaw_gain > 0 and not (over is not None and over.steps):
                 extend_to = max(train.finetune_max_steps, FINETUNE_STEPS)
-        schedule, keep_scale = stage.schedule, stage.keep_scale
+        schedule, keep_scale, hold_rotations = stage.schedule, stage.keep_scale, stage.hold_rotations
         if over is not None:
             changes = {k: v for k, v in over.__dict__.items()
-                       if k not in ('name', 'schedule', 'scale', 'depth_scale') and v}
+                       if k not in ('name', 'schedule', 'scale', 'rotations', 'depth_scale') and v}
             if over.steps and not (over.tol_deg or over.tol_m):  # an explicit length is run to the end
                 changes.update(tol_deg=0.0, tol_m=0.0)
             settings = replace(settings, **changes)
@@ -210,6 +211,9 @@ def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
             if over.scale and over.scale not in ('kept', 'free'):
                 raise MethodError(f'train.stages.{stage.name}.scale: {over.scale!r} is not kept or free')
             keep_scale = over.scale == 'kept' if over.scale else keep_scale
+            if over.rotations and over.rotations not in ('held', 'free'):
+                raise MethodError(f'train.stages.{stage.name}.rotations: {over.rotations!r} is not held or free')
+            hold_rotations = over.rotations == 'held' if over.rotations else hold_rotations
             stage = _with_depth_scale(stage, over.depth_scale)
         if settings.spatial_frames not in (0, 1, 3):
             raise MethodError(f'train.stages.{stage.name}.spatial_frames: {settings.spatial_frames} is not 1 '
@@ -217,5 +221,6 @@ def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
         _check_resolution(stage, settings)
         if settings.steps <= 0:  # a stage that is off by default (polish) until given a length
             continue
-        out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to, keep_scale=keep_scale))
+        out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to, keep_scale=keep_scale,
+                           hold_rotations=hold_rotations))
     return out

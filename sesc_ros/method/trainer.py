@@ -153,6 +153,8 @@ class Trainer:
         learn_K = self.cfg.train.learn_intrinsics and not stage.full_batch_motion  # SESC(I): every stage but 2
         m.intrinsics_delta.requires_grad_(learn_K)
         rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
+        if stage.hold_rotations:
+            rig_params = [p for p in rig_params if p is not m.rig.euler and p is not m.rig.seq_euler]
         if stage.full_batch_motion and self.stage2.fit_start is None:
             self.stage2.fit_start = m.rig.euler.detach().clone()
         for p in m.rig.parameters():  # (an empty residual table of a single drive never trains)
