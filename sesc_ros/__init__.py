@@ -11,10 +11,8 @@ __version__ = '0.1.0'
 # time alone. It must be set before torch loads its OpenMP runtime, hence here; a value the user set wins.
 os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
 
-# Large CPU tensors from the heap, freed memory kept (sesc_ros/allocator.py). Measured in session 27
-# (docs/benchmarks.md), 2 cores: the polish at twice the training resolution 2.1x (ddad6) and 1.65x
-# (stereo) faster a step, a default ddad6 run 1.04x, at 1 GB more peak memory there (3.3 GB against
-# 2.3 GB). glibc settings the user gave in the environment win (MALLOC_TRIM_THRESHOLD_=... opts out).
+# Large CPU tensors from the heap, freed memory kept: faster steps at the price of holding the
+# process's peak memory (figures in sesc_ros/allocator.py). glibc settings in the environment win.
 from .allocator import keep_freed_memory
 
 MALLOC_TUNED = keep_freed_memory()

@@ -237,50 +237,45 @@ def test_a_polish_at_twice_the_resolution_trains_the_extrinsics_alone(tiny_confi
     assert not np.allclose(tr.rig.as_numpy()['left'], rig['left'])
 
 
+def _polished(tiny_config, **polish) -> tuple[Trainer, dict[str, np.ndarray], float]:
+    """A short curriculum from a spread prior with a 6-step polish (``polish``: its options), run to
+    the end; the trainer, and the rig and its size when the polish began."""
+    polish = {'steps': 6, 'lr_extrinsics': 2e-2, 'spatial_frames': 1, **polish}
+    cfg = tiny_config(CAMS, {'stages': {**SHORT, 'polish': polish}, 'checkpoint_every': 0, 'stage2_guard': False})
+    tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=_spread_prior())
+    while tr.stage.name != 'polish':
+        tr.step()
+    start, size = tr.rig.as_numpy(), tr.rig.size()
+    while not tr.finished:
+        tr.step()
+    return tr, start, size
+
+
 def test_a_polish_with_the_scale_kept_holds_the_rigs_size_and_the_default_does_not(tiny_config):
     """Frozen depth and same-time views cannot tell a depth-scale error from a rig-scale one:
     scale kept lets the polish turn and shift the cameras but not grow or shrink the rig."""
-    def polished(scale):
-        polish = {'steps': 6, 'lr_extrinsics': 2e-2, 'spatial_frames': 1, **({'scale': scale} if scale else {})}
-        cfg = tiny_config(CAMS, {'stages': {**SHORT, 'polish': polish}, 'checkpoint_every': 0, 'stage2_guard': False})
-        prior = _spread_prior()
-        tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=prior)
-        while tr.stage.name != 'polish':
-            tr.step()
-        size, start = tr.rig.size(), tr.rig.as_numpy()['left'][:3, 3]
-        while not tr.finished:
-            tr.step()
-        return size, tr.rig.size(), np.linalg.norm(tr.rig.as_numpy()['left'][:3, 3] - start)
-
-    size, after, moved = polished('kept')
-    assert after == pytest.approx(size, rel=1e-9) and moved > 1e-3
-    size, after, _ = polished('')  # the default: free (on ddad6 its along-track correction changes the size)
-    assert abs(after - size) > 1e-4
+    tr, start, size = _polished(tiny_config, scale='kept')
+    moved = np.linalg.norm(tr.rig.as_numpy()['left'][:3, 3] - start['left'][:3, 3])
+    assert tr.rig.size() == pytest.approx(size, rel=1e-9) and moved > 1e-3
+    tr, _, size = _polished(tiny_config)  # the default: free (on ddad6 its along-track correction changes the size)
+    assert abs(tr.rig.size() - size) > 1e-4
 
 
 def test_a_polish_with_the_rotations_held_moves_the_positions_alone(tiny_config):
     """rotations held: the polish may shift the cameras but not turn them (on ddad6 the frozen depth's
     spatial term turned the rear cameras while it fixed the translations)."""
-    def polished(rotations):
-        polish = {'steps': 6, 'lr_extrinsics': 2e-2, 'spatial_frames': 1,
-                  **({'rotations': rotations} if rotations else {})}
-        cfg = tiny_config(CAMS, {'stages': {**SHORT, 'polish': polish}, 'checkpoint_every': 0, 'stage2_guard': False})
-        tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)], prior=_spread_prior())
-        while tr.stage.name != 'polish':
-            tr.step()
-        start = tr.rig.as_numpy()['left']
-        while not tr.finished:
-            tr.step()
-        end = tr.rig.as_numpy()['left']
-        return np.abs(end[:3, :3] - start[:3, :3]).max(), np.linalg.norm(end[:3, 3] - start[:3, 3])
-
     from sesc_ros.config import load_config
     from sesc_ros.method.curriculum import build_curriculum
     from sesc_ros.method.errors import MethodError
 
-    turned, moved = polished('held')
+    def turned_and_moved(**polish) -> tuple[float, float]:
+        tr, start, _ = _polished(tiny_config, **polish)
+        end, begin = tr.rig.as_numpy()['left'], start['left']
+        return np.abs(end[:3, :3] - begin[:3, :3]).max(), np.linalg.norm(end[:3, 3] - begin[:3, 3])
+
+    turned, moved = turned_and_moved(rotations='held')
     assert turned < 1e-12 and moved > 1e-3  # (the window's mean pose rounds in the last bit)
-    turned, moved = polished('')  # the default: free
+    turned, moved = turned_and_moved()  # the default: free
     assert turned > 1e-6 and moved > 1e-3
     with pytest.raises(MethodError, match='rotations'):
         build_curriculum(load_config(None, ['train.stages.polish.rotations=fixed']).train)

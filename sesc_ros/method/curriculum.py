@@ -175,6 +175,13 @@ def _for_a_prior(stage: Stage) -> Stage:
     return stage
 
 
+def _choice(stage: str, key: str, value: str, yes: str, default: bool) -> bool:
+    """A two-way stage option (``yes`` or free) as a flag; '' keeps the table's ``default``."""
+    if value and value not in (yes, 'free'):
+        raise MethodError(f'train.stages.{stage}.{key}: {value!r} is not {yes} or free')
+    return value == yes if value else default
+
+
 def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
     """The table with the config's per-stage overrides applied and skipped stages removed.
     ``prior``: every camera starts from a prior, which changes stage 4's and the polish's entries (_for_a_prior)."""
@@ -208,12 +215,8 @@ def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
             if over.schedule and over.schedule not in SCHEDULES:
                 raise MethodError(f'train.stages.{stage.name}.schedule: {over.schedule!r} is not one of {SCHEDULES}')
             schedule = over.schedule or schedule
-            if over.scale and over.scale not in ('kept', 'free'):
-                raise MethodError(f'train.stages.{stage.name}.scale: {over.scale!r} is not kept or free')
-            keep_scale = over.scale == 'kept' if over.scale else keep_scale
-            if over.rotations and over.rotations not in ('held', 'free'):
-                raise MethodError(f'train.stages.{stage.name}.rotations: {over.rotations!r} is not held or free')
-            hold_rotations = over.rotations == 'held' if over.rotations else hold_rotations
+            keep_scale = _choice(stage.name, 'scale', over.scale, 'kept', keep_scale)
+            hold_rotations = _choice(stage.name, 'rotations', over.rotations, 'held', hold_rotations)
             stage = _with_depth_scale(stage, over.depth_scale)
         if settings.spatial_frames not in (0, 1, 3):
             raise MethodError(f'train.stages.{stage.name}.spatial_frames: {settings.spatial_frames} is not 1 '
