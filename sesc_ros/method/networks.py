@@ -141,6 +141,15 @@ class PoseNet(nn.Module):
         return out[:, :3], out[:, 3:]
 
 
+def use_channels_last(device: torch.device, *nets: nn.Module) -> None:
+    """On CPU, store the networks' convolution weights channels-last (NHWC): every convolution's output
+    follows them, and oneDNN runs NHWC convolutions and max-pools faster than NCHW ones
+    (docs/benchmarks.md "Session 28"). The arithmetic is the same up to float rounding."""
+    if device.type == 'cpu':
+        for net in nets:
+            net.to(memory_format=torch.channels_last)
+
+
 def select_device(spec: str = 'auto') -> torch.device:
     if spec == 'auto':
         return torch.device('cuda' if torch.cuda.is_available() else 'cpu')

@@ -30,7 +30,7 @@ from .hand_eye import fit_from_samples
 from .lever_arms import levers_from_rig
 from .losses.pose_consistency import turn_axis
 from .model import Forward, SescModel
-from .networks import select_device
+from .networks import select_device, use_channels_last
 from .photometric_uncertainty import photometric_uncertainty
 from .rig import LearnableRig
 from .rig_layout import (
@@ -52,6 +52,12 @@ MAX_IDENTITY_MB = 192.0  # the identity errors of 250 samples of 6 cameras at 16
 POSE_BIAS_LR_FACTOR = 10.0  # the per-camera pose bias (a few parameters) learns faster than the nets
 
 __all__ = ['Quality', 'Snapshot', 'Trainer']
+
+
+def _adam(groups: list[dict], device: torch.device) -> torch.optim.Adam:
+    """Adam, as one fused kernel where torch has it: on CPU 2.2 against 14.2 ms a step over the
+    networks' tensors (docs/benchmarks.md "Session 23"); it rounds differently from the per-tensor loop."""
+    return torch.optim.Adam(groups, fused=device.type in ('cpu', 'cuda'))
 
 
 class Trainer:
@@ -77,6 +83,7 @@ class Trainer:
         self.rig = LearnableRig(names, cfg.reference_name, backward, prior,
                                 sequences if cfg.train.sequence_residuals else 1)
         self.model = SescModel(cfg, self.rig).to(self.device)
+        use_channels_last(self.device, self.model.depth_net, self.model.pose_net)
         self.model.init_pose_bias()
         no_prior = [n for n in self.rig.others if prior is None or n not in prior]
         self.stages: list[Stage] = build_curriculum(cfg.train, prior=not no_prior)  # stage 4, polish (curriculum.py)
@@ -177,7 +184,7 @@ class Trainer:
             groups.append({'params': [m.depth_log_scale], 'lr': s.lr_extrinsics})
         if learn_K:
             groups.append({'params': [m.intrinsics_delta], 'lr': self.cfg.train.lr_intrinsics})
-        self.optimizer = torch.optim.SGD(groups) if stage.optimizer == 'sgd' else torch.optim.Adam(groups)
+        self.optimizer = torch.optim.SGD(groups) if stage.optimizer == 'sgd' else _adam(groups, self.device)
         self.scheduler = None
         self.ddp = None
         if self.dist.enabled and not stage.full_batch_motion:
