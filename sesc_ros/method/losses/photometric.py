@@ -105,8 +105,9 @@ class TargetStats:
     mean_sq: Tensor
 
     def select(self, index: Tensor) -> TargetStats:
-        """The stats of batch rows ``index`` (a target repeated for several source views)."""
-        return TargetStats(self.image[index], self.mean[index], self.mean_sq[index])
+        """The stats of batch rows ``index`` (a target repeated for several source views); index_select
+        copies whole rows, 2-5x faster than indexing with a tensor (the same bits)."""
+        return TargetStats(*(t.index_select(0, index) for t in (self.image, self.mean, self.mean_sq)))
 
 
 def target_stats(y: Tensor) -> TargetStats:

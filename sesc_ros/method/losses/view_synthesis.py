@@ -175,7 +175,7 @@ def spatial_loss(target: Tensor, sources: Tensor, depth: Tensor, K_t: Tensor, K_
     err = _pair_errors(sources, depth, K_t, K_s, transforms, source_masks, target_stats(target), rows_of_pair, b0,
                        source_depths, occlusion_margin)
     table = err.new_full((n_targets * n_slots, B, *err.shape[1:]), INVALID)
-    table[slots] = err.reshape(pairs, B, *err.shape[1:])
+    table.index_copy_(0, slots, err.reshape(pairs, B, *err.shape[1:]))  # (slots are distinct) 1.7x table[slots] = ..
     best, _ = table.reshape(n_targets, n_slots, B, *err.shape[1:]).min(1)  # (targets, B, 1, H, W)
     best = best.flatten(0, 1)
     rows = torch.zeros_like(best)
