@@ -1,8 +1,8 @@
-"""Stage 3 and 4 step times of two checkouts, each in its own process, taking turns.
+"""Step times of two checkouts (stages 3 and 4 unless told), each in its own process, taking turns.
 
     git worktree add ../old 15485a0   # the commit before issue 19
     .venv/bin/python scripts/step_against_old.py ../old . bags/ddad6_sample config/ddad6.yaml \
-        [--rounds 8] [--steps 5] [--warm 10]
+        [--rounds 8] [--steps 5] [--warm 10] [--stages extrinsics,end_to_end]
 
 `sesc bench step` run once per checkout reads 25 steps of each stage minutes apart, and on a shared
 machine the drift between two such runs is as large as the effect (docs/benchmarks.md "Session 28").
@@ -17,6 +17,7 @@ Two layouts are known: this tree's (``sesc_ros.bench.step.single_stage_trainer``
 from __future__ import annotations
 
 import argparse
+import importlib
 import statistics
 import subprocess
 import sys
@@ -45,8 +46,8 @@ def _trainer(root: Path, bag: str, config: Path, stage: str, steps: int):
         return single_stage_trainer(ingest_bag(bag, load_config(str(config)), progress=False), stage, steps)
     from sesc_ros.calibrate import ingest_bag
     from sesc_ros.config import load_config
-    from sesc_ros.curriculum import STAGE_NAMES
-    from sesc_ros.trainer import Trainer
+    STAGE_NAMES = importlib.import_module('sesc_ros.curriculum').STAGE_NAMES  # modules of 15485a0's layout
+    Trainer = importlib.import_module('sesc_ros.trainer').Trainer
     ing = ingest_bag(bag, load_config(str(config)), progress=False)
     run_cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage],
                                              checkpoint_every=0, stage2_guard=False))
@@ -80,12 +81,13 @@ def main() -> None:
     ap.add_argument('--rounds', type=int, default=8)
     ap.add_argument('--steps', type=int, default=5, help='steps per turn')
     ap.add_argument('--warm', type=int, default=10, help='untimed steps of each trainer first')
+    ap.add_argument('--stages', default=','.join(STAGES), help='comma-separated (15485a0 has no polish)')
     ap.add_argument('--worker', metavar='STAGE', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         worker(args.old, args.bag, args.config, args.worker, args.warm + args.rounds * args.steps + 5, args.warm)
         return
-    for stage in STAGES:
+    for stage in args.stages.split(','):
         procs, threads = {}, {}
         for name, root in (('old', args.old), ('new', args.new)):  # one set-up at a time
             procs[name] = subprocess.Popen(

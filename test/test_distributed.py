@@ -27,6 +27,10 @@ TINY = ['model.height=64', 'model.width=64', 'model.encoder_channels=[8,8,8,8,8]
         'train.threads=1',
         'train.skip_stages=[monodepth]']
 STEPS = 3 + 3 + 2 + 2  # stages 2, 3, 4 and the polish (stage 1 skipped)
+# the per-drive residual test's run (also scripts/residual_test_probe.py's)
+RESIDUAL_SETS = ['train.threads=1', 'train.sequence_residuals=true', 'train.checkpoint_every=0',
+                 'train.stages.monodepth.steps=100', 'train.stages.rotation.steps=50',
+                 'train.stages.extrinsics.steps=600', 'train.skip_stages=[end_to_end,polish]']
 
 
 def _sets(values):
@@ -140,11 +144,8 @@ def test_per_drive_residuals_recover_a_3cm_difference_across_two_ranks(fleet, tm
     -14.9 to -1.4 mm and along the optical axis 1.9-29.4 mm (each drive's depth scale, issue 13's
     along-track noise); each drive's right camera 5.8-23.0 mm from its truth."""
     out = tmp_path / 'res'
-    sets = ['train.threads=1', 'train.sequence_residuals=true', 'train.checkpoint_every=0',
-            'train.stages.monodepth.steps=100', 'train.stages.rotation.steps=50',
-            'train.stages.extrinsics.steps=600', 'train.skip_stages=[end_to_end,polish]']
     run = _torchrun(['calibrate', *map(str, fleet), '--config', str(ROOT / 'config' / 'stereo.yaml'),
-                     '--out', str(out), '--quiet', *_sets(sets)], tmp_path)
+                     '--out', str(out), '--quiet', *_sets(RESIDUAL_SETS)], tmp_path)
     assert run.returncode == 0, run.stderr[-3000:]
     seqs = yaml.safe_load((out / 'calibration.yaml').read_text())['per_sequence']
     right = [next(c for c in s['cameras'] if c['name'] == 'right') for s in seqs]
