@@ -1,5 +1,6 @@
 """Trainer behaviour: frozen modules stay frozen, checkpoints resume exactly, threads stop cleanly."""
 
+import copy
 import threading
 import time
 
@@ -8,6 +9,7 @@ import pytest
 import torch
 from conftest import dummy_sample
 
+from sesc_ros.method.networks import use_channels_last
 from sesc_ros.method.trainer import Trainer
 from sesc_ros.method.trainer_thread import TrainerThread
 
@@ -527,3 +529,32 @@ def test_stage_4_from_a_prior_trains_the_nets_faster_at_the_rigs_size_and_the_co
     assert not stage_4(partial)[1].keep_scale
     _, s4 = stage_4(_spread_prior(), lr_nets=3e-5, scale='free')
     assert s4.settings.lr_nets == 3e-5 and not s4.keep_scale
+
+
+def test_cpu_networks_run_channels_last_with_the_plain_layouts_outputs_and_portable_weights(tiny_config):
+    """Session 28's CPU speed-up (oneDNN's NHWC convolutions, Adam's fused kernel) must not change
+    what the networks compute beyond float rounding, nor what a checkpoint holds."""
+    trainer = _trainer(tiny_config)
+    depth_net, pose_net = trainer.model.depth_net, trainer.model.pose_net
+    assert depth_net.encoder.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert pose_net.encoder.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
+    plain = copy.deepcopy(depth_net).to(memory_format=torch.contiguous_format)
+    assert not plain.encoder.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
+    image, fx = torch.rand(2, 3, 64, 64), torch.full((2,), 60.0)
+    fast, ref = depth_net(image, fx), plain(image, fx)
+    torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-6)
+    fast[0].sum().backward()
+    ref[0].sum().backward()
+    for (name, a), b in zip(depth_net.named_parameters(), plain.parameters(), strict=True):
+        # (float rounding against the tensor's largest entry: BatchNorm's sums make some entries near 0)
+        assert (a.grad - b.grad).abs().max() <= 2e-5 * b.grad.abs().max(), name
+    # weights saved from the channels-last nets load into plain ones (a GPU run's) to the bit
+    other = copy.deepcopy(plain)
+    other.load_state_dict(depth_net.state_dict())
+    assert all(torch.equal(v, depth_net.state_dict()[k]) for k, v in other.state_dict().items())
+    # no other device is touched
+    cuda_side = copy.deepcopy(plain)
+    use_channels_last(torch.device('cuda'), cuda_side)
+    assert not cuda_side.encoder.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
+    trainer.step()
+    assert trainer.optimizer.defaults['fused']
