@@ -12,22 +12,15 @@ frame (x right, y down, z forward) and each drive's right-camera error, in mm
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'test'))
 
-from test_distributed import RESIDUAL_SETS, _moved_rig, _sets  # noqa: E402
-
-from sesc_ros.outputs.groundtruth import read_ground_truth  # noqa: E402
-from sesc_ros.sim.rigs import stereo  # noqa: E402
-from sesc_ros.sim.simulate import SimConfig, simulate  # noqa: E402
+from test_distributed import RESIDUAL_SETS, _sets, _torchrun, residual_fleet, right_camera_positions  # noqa: E402
 
 
 def main() -> None:
@@ -40,22 +33,13 @@ def main() -> None:
     fleet = [root / 'drive1', root / 'drive2']
     if not (fleet[1] / 'ground_truth.yaml').exists():
         root.mkdir(parents=True, exist_ok=True)
-        _moved_rig(stereo(), root / 'moved.yaml', args.axis)
-        base = dict(seconds=8.0, workers=1, prior_noise_deg=1.0, prior_noise_m=0.02)
-        simulate(SimConfig(rig='stereo', seed=5, **base), fleet[0], progress=False)
-        simulate(SimConfig(rig=str(root / 'moved.yaml'), seed=6, **base), fleet[1], progress=False)
+        residual_fleet(root, args.axis)
     out = root / f'res_{args.tag}'
-    run = subprocess.run([sys.executable, '-m', 'torch.distributed.run', '--standalone', '--nproc-per-node', '2',
-                          '-m', 'sesc_ros.cli', 'calibrate', *map(str, fleet),
-                          '--config', str(ROOT / 'config' / 'stereo.yaml'),
-                          '--out', str(out), '--quiet', *_sets(RESIDUAL_SETS + args.set)],
-                         env=dict(os.environ, OMP_NUM_THREADS='1'), capture_output=True, text=True)
+    run = _torchrun(['calibrate', *map(str, fleet), '--config', str(ROOT / 'config' / 'stereo.yaml'),
+                     '--out', str(out), '--quiet', *_sets(RESIDUAL_SETS + args.set)], ROOT)
     if run.returncode:
         raise SystemExit(run.stderr[-3000:])
-    seqs = yaml.safe_load((out / 'calibration.yaml').read_text())['per_sequence']
-    pos = [np.array(next(c for c in s['cameras'] if c['name'] == 'right')['pose_in_ref']['xyz']) for s in seqs]
-    truth = [np.linalg.inv(read_ground_truth(d / 'ground_truth.yaml').camera('right').T_cam_from_ref)[:3, 3]
-             for d in fleet]
+    pos, truth = right_camera_positions(out, fleet)
     errs = [np.linalg.norm(p - t) for p, t in zip(pos, truth, strict=True)]
     print(f'{args.tag} axis {args.axis}: drive 2 - drive 1 (mm) {np.round((pos[1] - pos[0]) * 1e3, 1)}; '
           f'right camera errors (mm) {np.round(np.array(errs) * 1e3, 1)}')

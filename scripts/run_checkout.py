@@ -13,13 +13,18 @@ import sys
 from pathlib import Path
 
 
+def use_checkout(root: str) -> None:
+    """Make ``import sesc_ros`` load the package of the checkout at ``root`` (an absolute path)."""
+    sys.meta_path[:] = [f for f in sys.meta_path if 'editable' not in f'{getattr(f, "__name__", "")}{f!r}'.lower()]
+    sys.path.insert(0, root)
+
+
 def main() -> int:
     if len(sys.argv) < 3:
         print(__doc__, file=sys.stderr)
         return 2
     root = str(Path(sys.argv[1]).resolve())
-    sys.meta_path[:] = [f for f in sys.meta_path if 'editable' not in f'{getattr(f, "__name__", "")}{f!r}'.lower()]
-    sys.path.insert(0, root)
+    use_checkout(root)
     argv = sys.argv[2:]
     if argv[0].endswith('.py'):
         sys.argv = argv

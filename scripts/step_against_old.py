@@ -25,30 +25,24 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from run_checkout import use_checkout  # (scripts/, this script's folder)
+
 STAGES = ('extrinsics', 'end_to_end')
 
 
-def _import_checkout(root: Path) -> None:
-    """Make ``import sesc_ros`` load ``root``'s package (the venv's editable finder would win)."""
-    sys.meta_path[:] = [f for f in sys.meta_path if 'editable' not in f'{getattr(f, "__name__", "")}{f!r}'.lower()]
-    sys.path.insert(0, str(root))
-
-
 def _trainer(root: Path, bag: str, config: Path, stage: str, steps: int):
-    _import_checkout(root)
+    use_checkout(str(root))
     import sesc_ros
     if not sesc_ros.__file__.startswith(str(root)):
         raise SystemExit(f'imported {sesc_ros.__file__}, not {root}')
+    from sesc_ros.calibrate import ingest_bag  # (both layouts)
+    from sesc_ros.config import load_config
+    ing = ingest_bag(bag, load_config(str(config)), progress=False)
     if (root / 'sesc_ros' / 'bench' / 'step.py').exists():
         from sesc_ros.bench.step import single_stage_trainer
-        from sesc_ros.calibrate import ingest_bag
-        from sesc_ros.config import load_config
-        return single_stage_trainer(ingest_bag(bag, load_config(str(config)), progress=False), stage, steps)
-    from sesc_ros.calibrate import ingest_bag
-    from sesc_ros.config import load_config
+        return single_stage_trainer(ing, stage, steps)
     STAGE_NAMES = importlib.import_module('sesc_ros.curriculum').STAGE_NAMES  # modules of 15485a0's layout
     Trainer = importlib.import_module('sesc_ros.trainer').Trainer
-    ing = ingest_bag(bag, load_config(str(config)), progress=False)
     run_cfg = replace(ing.cfg, train=replace(ing.cfg.train, skip_stages=[s for s in STAGE_NAMES if s != stage],
                                              checkpoint_every=0, stage2_guard=False))
     trainer = Trainer(run_cfg, [c.name for c in ing.cfg.cameras], ing.samples, prior=ing.cams.prior_extrinsics())

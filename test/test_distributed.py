@@ -130,11 +130,25 @@ def fleet(tmp_path_factory):
     follows its frozen depth's scale (3-4 %, 16-25 mm on 0.54 m), so a difference along the
     baseline carries both drives' scale errors, and rounding alone moved it 10-25 mm (docs/benchmarks.md
     "Session 28"); a vertical one is scaled by the same few per cent of 3 cm."""
-    root = tmp_path_factory.mktemp('fleet_res')
-    _moved_rig(stereo(), root / 'lower.yaml', 2)
+    return residual_fleet(tmp_path_factory.mktemp('fleet_res'), 2)
+
+
+def residual_fleet(root: Path, base_axis: int) -> list[Path]:
+    """The residual test's two drives under ``root``, the second's right camera moved along ``base_axis``
+    (_moved_rig); also scripts/residual_test_probe.py's."""
+    _moved_rig(stereo(), root / 'moved.yaml', base_axis)
     base = dict(seconds=8.0, workers=1, prior_noise_deg=1.0, prior_noise_m=0.02)
     return [simulate(SimConfig(rig='stereo', seed=5, **base), root / 'drive1', progress=False),
-            simulate(SimConfig(rig=str(root / 'lower.yaml'), seed=6, **base), root / 'drive2', progress=False)]
+            simulate(SimConfig(rig=str(root / 'moved.yaml'), seed=6, **base), root / 'drive2', progress=False)]
+
+
+def right_camera_positions(out: Path, drives: list[Path]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Each drive's estimated and true right-camera position in the reference camera's frame."""
+    seqs = yaml.safe_load((out / 'calibration.yaml').read_text())['per_sequence']
+    estimated = [np.array(next(c for c in s['cameras'] if c['name'] == 'right')['pose_in_ref']['xyz']) for s in seqs]
+    true = [np.linalg.inv(read_ground_truth(d / 'ground_truth.yaml').camera('right').T_cam_from_ref)[:3, 3]
+            for d in drives]
+    return estimated, true
 
 
 def test_per_drive_residuals_recover_a_3cm_difference_across_two_ranks(fleet, tmp_path):
@@ -147,12 +161,9 @@ def test_per_drive_residuals_recover_a_3cm_difference_across_two_ranks(fleet, tm
     run = _torchrun(['calibrate', *map(str, fleet), '--config', str(ROOT / 'config' / 'stereo.yaml'),
                      '--out', str(out), '--quiet', *_sets(RESIDUAL_SETS)], tmp_path)
     assert run.returncode == 0, run.stderr[-3000:]
-    seqs = yaml.safe_load((out / 'calibration.yaml').read_text())['per_sequence']
-    right = [next(c for c in s['cameras'] if c['name'] == 'right') for s in seqs]
-    pos = [np.array(c['pose_in_ref']['xyz']) for c in right]
+    pos, true = right_camera_positions(out, fleet)
     diff = pos[1] - pos[0]  # in the left camera's optical frame: x right, y down, z forward
     print('drive 2 - drive 1, right camera:', diff)
     assert abs(diff[1] - 0.03) < 0.01 and abs(diff[0]) < 0.025 and abs(diff[2]) < 0.04, diff
-    for drive, p in zip(fleet, pos, strict=True):
-        true = read_ground_truth(drive / 'ground_truth.yaml').camera('right').T_cam_from_ref
-        assert np.linalg.norm(p - np.linalg.inv(true)[:3, 3]) < 0.03, (drive, p)
+    for drive, p, t in zip(fleet, pos, true, strict=True):
+        assert np.linalg.norm(p - t) < 0.03, (drive, p)
