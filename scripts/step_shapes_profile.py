@@ -5,7 +5,9 @@
 
 The stage's per-sample caches are filled first (as a long stage holds them). Grouping by shape tells
 one call on a large tensor from many small ones: session 27 found a 14 MB zero-fill at 10 ms a call
-this way, the cost of fresh pages (docs/benchmarks.md "Session 27").
+this way, the cost of fresh pages (docs/benchmarks.md "Session 27"). The profiler slows the large elementwise
+passes themselves 5-8x on a 2-core machine (session 29, scripts/box_filter_under_profiler.py): rank
+those rows by direct timing, not by their share of this table.
 """
 
 from __future__ import annotations
