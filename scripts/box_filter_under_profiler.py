@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections import defaultdict
+from contextlib import nullcontext
 
 from torch.profiler import ProfilerActivity, profile
 
@@ -44,24 +45,21 @@ def main() -> None:
     cfg = load_config(args.config, [])
     trainer = single_stage_trainer(ingest_bag(args.bag, cfg, progress=False), args.stage, 4 * args.steps + 20)
     trainer.fill_caches()
-    for _ in range(args.steps):
-        trainer.step()
     n = args.steps
+    for _ in range(n):
+        trainer.step()
     for mode in ('plain', 'profiled', 'plain'):
         spent.clear()
+        prof = profile(activities=[ProfilerActivity.CPU], record_shapes=True) if mode == 'profiled' else None
         t = time.perf_counter()
-        if mode == 'profiled':
-            with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
-                for _ in range(n):
-                    trainer.step()
-        else:
+        with prof or nullcontext():
             for _ in range(n):
                 trainer.step()
         wall = (time.perf_counter() - t) / n
         largest = max(spent, key=lambda s: spent[s])
         print(f'{mode:9s} step {wall * 1e3:6.1f} ms; _box3 of {largest}: {spent[largest] / n * 1e3:5.2f} ms a step '
               f'(all box filters {sum(spent.values()) / n * 1e3:5.2f} ms)')
-        if mode == 'profiled':
+        if prof is not None:
             out_shape = [largest[0], largest[1], largest[2] - 2, largest[3]]  # the first add's output
             rows = [e for e in prof.key_averages(group_by_input_shape=True)
                     if e.key == 'aten::add' and e.input_shapes and list(e.input_shapes[0]) == out_shape]
