@@ -14,6 +14,8 @@ from sesc_ros.method.geometry import (
     invert_transform,
     matrix_to_axis_angle,
     matrix_to_euler,
+    source_visibility,
+    warp_grid,
 )
 from sesc_ros.method.losses.pose_consistency import ego_motion_in_reference, pose_consistency_loss, yaw_gain
 from sesc_ros.method.trainer import Trainer
@@ -195,3 +197,48 @@ def test_inverse_transform():
     T[:3, :3] = euler_to_matrix(torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64))
     T[:3, 3] = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
     assert torch.allclose(invert_transform(T) @ T, torch.eye(4, dtype=torch.float64), atol=1e-12)
+
+
+def _textbook_grid(depth, K_t, K_s, T, hw, row0):
+    """Per pixel: back-project with K_t^-1, move by T, project with K_s, normalise for grid_sample."""
+    B, _, H, W = depth.shape
+    v, u = torch.meshgrid(torch.arange(row0, row0 + H, dtype=depth.dtype), torch.arange(W, dtype=depth.dtype),
+                          indexing='ij')
+    pix = torch.stack([u, v, torch.ones_like(u)]).reshape(3, -1)
+    pts = torch.linalg.inv(K_t) @ pix * depth.reshape(B, 1, -1)
+    pts = T[:, :3, :3] @ pts + T[:, :3, 3:4]
+    z = pts[:, 2]
+    uv = (K_s[:, :2] @ pts)[:, :2] / z.clamp_min(1e-6)[:, None]
+    g = torch.stack([2 * uv[:, 0] / (hw[1] - 1) - 1, 2 * uv[:, 1] / (hw[0] - 1) - 1], -1)
+    valid = (z > 1e-6) & (g.abs() <= 1).all(-1)
+    return g.reshape(B, H, W, 2), valid.reshape(B, 1, H, W), z.reshape(B, 1, H, W)
+
+
+def test_the_composed_warp_grid_is_the_per_pixel_projection_and_its_gradient():
+    """warp_grid composes back-projection, motion, projection and normalisation into one 3x3 per pair:
+    the same grid, validity, source depth and gradients as the textbook chain (float64, exact up to
+    rounding), on a band of rows, with points behind the source and outside it."""
+    g = torch.Generator().manual_seed(3)
+    B, H, W, row0 = 4, 6, 9, 2
+    K_t = torch.tensor([[7.0, 0.0, 4.2], [0.0, 6.5, 5.1], [0.0, 0.0, 1.0]], dtype=torch.float64).repeat(B, 1, 1)
+    K_s = K_t * torch.tensor([[1.1], [0.9], [1.0]], dtype=torch.float64)
+    T = torch.eye(4, dtype=torch.float64).repeat(B, 1, 1)
+    T[:, :3, :3] = euler_to_matrix((torch.rand(B, 3, generator=g, dtype=torch.float64) - 0.5) * 1.6)
+    T[:, :3, 3] = torch.randn(B, 3, generator=g, dtype=torch.float64)
+    depth = (0.5 + 4 * torch.rand(B, 1, H, W, generator=g, dtype=torch.float64)).requires_grad_()
+    T.requires_grad_()
+    hw = (H + 4, W + 2)
+    grid, valid, z = warp_grid(depth, K_t, K_s, T, hw, row0, with_depth=True)
+    ref_grid, ref_valid, ref_z = _textbook_grid(depth, K_t, K_s, T, hw, row0)
+    assert 0 < int(ref_valid.sum()) < ref_valid.numel()  # some pixels land inside, some do not
+    assert torch.equal(valid.bool(), ref_valid) and torch.equal(source_visibility(depth, K_t, K_s, T, hw, row0),
+                                                                ref_valid)
+    inside = ref_valid[:, 0, :, :, None].expand_as(grid)
+    assert torch.allclose(grid[inside], ref_grid[inside], atol=1e-12)
+    assert (grid[~inside] == 2.0).all()
+    assert torch.allclose(z, ref_z, atol=1e-12)
+    w = torch.randn(B, H, W, 2, generator=g, dtype=torch.float64) * inside
+    got = torch.autograd.grad((grid * w).sum() + z.sum(), [depth, T])
+    want = torch.autograd.grad((ref_grid * w).sum() + ref_z.sum(), [depth, T])
+    for a, b in zip(got, want, strict=True):
+        assert torch.allclose(a, b, atol=1e-10)

@@ -124,42 +124,60 @@ def pixel_grid(height: int, width: int, dtype: torch.dtype = torch.float32,
     return torch.stack([u.reshape(-1), v.reshape(-1), torch.ones(height * width, dtype=dtype, device=device)])
 
 
-def backproject(depth: Tensor, K_inv: Tensor, row0: int = 0) -> Tensor:
-    """(B, 1, H, W) z-depth and (B, 3, 3) inverse intrinsics -> (B, 3, H*W) camera points
-    (``depth`` may be the band of rows from ``row0`` of the image that K describes)."""
-    B, _, H, W = depth.shape
-    pix = pixel_grid(H, W, depth.dtype, depth.device, row0)
-    return (K_inv @ pix) * depth.reshape(B, 1, H * W)
+def _to_source_grid(K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
+                    source_hw: tuple[int, int]) -> tuple[Tensor, Tensor]:
+    """(B, 3, 3) ``A`` and (B, 3, 1) ``b`` such that a target pixel (u, v, 1) at depth d lands at
+    ``q = d (A (u, v, 1)) + b`` with ``q[:2] / q[2]`` its ``grid_sample`` coordinates in the source
+    (align_corners) and ``q[2]`` its depth in the source camera: the back-projection, the rigid
+    motion, the projection and the grid's normalisation composed once per pair, not once per pixel."""
+    Hs, Ws = source_hw
+    to_grid = K_source.new_tensor([[2.0 / (Ws - 1), 0.0, -1.0], [0.0, 2.0 / (Hs - 1), -1.0], [0.0, 0.0, 1.0]])
+    P = to_grid @ K_source.to(T_source_target.dtype)[:, :3, :3]
+    A = P @ T_source_target[:, :3, :3] @ torch.linalg.inv(K_target.to(T_source_target.dtype)[:, :3, :3])
+    return A, P @ T_source_target[:, :3, 3:4]
 
 
-def project(points: Tensor, K: Tensor, eps: float = 1e-6) -> tuple[Tensor, Tensor]:
-    """(B, 3, N) camera points -> (B, 2, N) pixels and (B, N) in-front mask (z > eps)."""
-    z = points[:, 2:3]
-    in_front = z[:, 0] > eps
-    uv = (K[:, :2, :] @ points)[:, :2] / z.clamp_min(eps)
-    return uv, in_front
+def _source_points(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
+                   source_hw: tuple[int, int], row0: int) -> Tensor:
+    """(B, 3, H*W) ``q`` of :func:`_to_source_grid` for every target pixel (rows from ``row0``)."""
+    B, _, H, W = depth_target.shape
+    A, b = _to_source_grid(K_target, K_source, T_source_target, source_hw)
+    pix = pixel_grid(H, W, depth_target.dtype, depth_target.device, row0)
+    return (A.to(depth_target.dtype) @ pix) * depth_target.reshape(B, 1, H * W) + b.to(depth_target.dtype)
+
+
+def _lands_inside(q: Tensor, eps: float) -> Tensor:
+    """(B, H*W) bool: the point is in front of the source camera and projects inside its image."""
+    z = q[:, 2]
+    return (z > eps) & (q[:, 0].abs() <= z) & (q[:, 1].abs() <= z)
+
+
+def source_visibility(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
+                      source_hw: tuple[int, int], row0: int = 0, eps: float = 1e-6) -> Tensor:
+    """(B, 1, H, W) bool: the target pixels that the source view sees (``warp_grid``'s validity),
+    without building the sampling grid."""
+    B, _, H, W = depth_target.shape
+    q = _source_points(depth_target, K_target, K_source, T_source_target, source_hw, row0)
+    return _lands_inside(q, eps).reshape(B, 1, H, W)
 
 
 def warp_grid(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
-              source_hw: tuple[int, int], row0: int = 0, with_depth: bool = False) -> tuple[Tensor, ...]:
+              source_hw: tuple[int, int], row0: int = 0, with_depth: bool = False,
+              eps: float = 1e-6) -> tuple[Tensor, ...]:
     """Where each target pixel lands in the source view: ``grid_sample``'s (B, H, W, 2) grid (2.0,
     outside, where invalid) and the validity mask (B, 1, H, W): the point lies in front of the
     source camera and projects inside its (Hs, Ws) image. ``depth_target`` may be the band of target
     rows from ``row0`` on (a loss that ignores the other rows need not warp them). ``with_depth``:
     also each point's depth in the source camera (B, 1, H, W), for an occlusion test."""
     B, _, H, W = depth_target.shape
-    Hs, Ws = source_hw
-    pts = backproject(depth_target, torch.linalg.inv(K_target), row0)
-    pts = T_source_target[:, :3, :3] @ pts + T_source_target[:, :3, 3:4]
-    uv, in_front = project(pts, K_source)
-    gx = 2.0 * uv[:, 0] / (Ws - 1) - 1.0
-    gy = 2.0 * uv[:, 1] / (Hs - 1) - 1.0
-    grid = torch.stack([gx, gy], -1).reshape(B, H, W, 2)
-    inside = (gx.abs() <= 1.0) & (gy.abs() <= 1.0)
-    valid = (in_front & inside).reshape(B, 1, H, W).to(depth_target.dtype)
-    grid = torch.where(valid.permute(0, 2, 3, 1) > 0, grid, torch.full_like(grid, 2.0))
+    q = _source_points(depth_target, K_target, K_source, T_source_target, source_hw, row0)
+    z = q[:, 2:3]
+    inside = _lands_inside(q.detach(), eps)
+    grid = (q[:, :2] / z.clamp_min(eps)).transpose(1, 2)  # (B, H*W, 2)
+    grid = torch.where(inside[..., None], grid, 2.0).reshape(B, H, W, 2)
+    valid = inside.reshape(B, 1, H, W).to(depth_target.dtype)
     if with_depth:
-        return grid, valid, pts[:, 2:3].reshape(B, 1, H, W)
+        return grid, valid, z.reshape(B, 1, H, W)
     return grid, valid
 
 
