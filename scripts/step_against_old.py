@@ -2,7 +2,7 @@
 
     git worktree add ../old 15485a0   # the commit before issue 19
     .venv/bin/python scripts/step_against_old.py ../old . bags/ddad6_sample config/ddad6.yaml \
-        [--rounds 8] [--steps 5] [--warm 10] [--stages extrinsics,end_to_end]
+        [--rounds 8] [--steps 5] [--warm 10] [--stages extrinsics,end_to_end] [--fill-caches]
 
 `sesc bench step` run once per checkout reads 25 steps of each stage minutes apart, and on a shared
 machine the drift between two such runs is as large as the effect (docs/benchmarks.md "Session 28").
@@ -50,11 +50,13 @@ def _trainer(root: Path, bag: str, config: Path, stage: str, steps: int):
     return trainer
 
 
-def worker(root: Path, bag: str, config: str, stage: str, steps: int, warm: int) -> None:
+def worker(root: Path, bag: str, config: str, stage: str, steps: int, warm: int, fill: bool) -> None:
     """Set up, warm up, say 'ready'; then answer each 'run K' line with the seconds of K steps."""
     root = root.resolve()
     trainer = _trainer(root, bag, root / config, stage, steps)
     import torch
+    if fill and hasattr(trainer, 'fill_caches'):  # a tree without per-sample caches has nothing to fill
+        trainer.fill_caches()
     for _ in range(warm):
         trainer.step()
     print(f'ready {torch.get_num_threads()}', flush=True)
@@ -76,17 +78,23 @@ def main() -> None:
     ap.add_argument('--steps', type=int, default=5, help='steps per turn')
     ap.add_argument('--warm', type=int, default=10, help='untimed steps of each trainer first')
     ap.add_argument('--stages', default=','.join(STAGES), help='comma-separated (15485a0 has no polish)')
+    ap.add_argument('--fill-caches', action='store_true',
+                    help="fill each tree's per-sample caches first (a tree that has them): the steady state of a "
+                         "calibration's stage, whose samples were all drawn before (stage 4 follows stage 3's 1200 "
+                         "steps over about 200 samples)")
     ap.add_argument('--worker', metavar='STAGE', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        worker(args.old, args.bag, args.config, args.worker, args.warm + args.rounds * args.steps + 5, args.warm)
+        worker(args.old, args.bag, args.config, args.worker, args.warm + args.rounds * args.steps + 5, args.warm,
+               args.fill_caches)
         return
     for stage in args.stages.split(','):
         procs, threads = {}, {}
         for name, root in (('old', args.old), ('new', args.new)):  # one set-up at a time
             procs[name] = subprocess.Popen(
                 [sys.executable, __file__, str(root), str(root), args.bag, args.config, '--worker', stage,
-                 '--rounds', str(args.rounds), '--steps', str(args.steps), '--warm', str(args.warm)],
+                 '--rounds', str(args.rounds), '--steps', str(args.steps), '--warm', str(args.warm)]
+                + (['--fill-caches'] if args.fill_caches else []),
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
             reply = procs[name].stdout.readline().split()
             if not reply or reply[0] != 'ready':
