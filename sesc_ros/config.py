@@ -93,6 +93,9 @@ class StageConfig:
     resolution: int = 0                    # 2 / 4: the spatial term at that multiple of the training
                                            # resolution (frozen networks' depth resized; the polish
                                            # only); 0 = the training resolution
+    average_nets: int = 0                  # the networks (a stage that trains them) end the stage as the mean
+                                           # of their weights and BatchNorm statistics over its last N steps
+                                           # (method/weight_average.py); 1: the last step's; 0 = the table's
     depth_scale: str = ''                  # camera | fixed: whether a stage with the depth net frozen learns
                                            # one depth scale per camera against the temporal term (the
                                            # velocity's metric scale); '' = the table's

@@ -558,3 +558,34 @@ def test_cpu_networks_run_channels_last_with_the_plain_layouts_outputs_and_porta
     assert not cuda_side.encoder.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
     trainer.step()
     assert trainer.optimizer.defaults['fused']
+
+
+def test_stage_4_can_end_on_the_mean_of_its_last_steps_weights_and_resumes_that_mean(tiny_config, tmp_path):
+    """train.stages.end_to_end.average_nets=N: the networks leave stage 4 as the mean of their weights
+    and BatchNorm statistics after each of its last N steps (the same trajectory until then), and a
+    checkpoint taken inside those steps resumes the mean where it stood."""
+    stages = {**SHORT, 'end_to_end': {'steps': 4, 'lr_nets': 1e-2}}  # steps far apart next to the rounding
+    skip = ['monodepth', 'rotation', 'extrinsics', 'polish']
+    plain = _trainer(tiny_config, stages=stages, skip_stages=skip)
+    nets = ('depth_net.', 'pose_net.')
+    after = []
+    while not plain.finished:
+        plain.step()
+        after.append({k: v for k, v in _state(plain).items() if k.startswith(nets) and v.is_floating_point()})
+    averaged_stages = {**stages, 'end_to_end': {**stages['end_to_end'], 'average_nets': 2}}
+    averaged = _trainer(tiny_config, stages=averaged_stages, skip_stages=skip)
+    for _ in range(3):
+        averaged.step()
+    averaged.save_checkpoint(tmp_path / 'inside_the_window.pt')
+    averaged.step()
+    assert averaged.finished
+    got = _state(averaged)
+    for k in after[-1]:
+        assert torch.allclose(got[k], (after[-2][k] + after[-1][k]) / 2, rtol=0, atol=1e-6), k
+    moved = [k for k in after[-1] if (after[-1][k] - after[-2][k]).abs().max() > 1e-3]
+    assert any('running_mean' in k for k in moved) and any(k.endswith('weight') for k in moved)
+    resumed = _trainer(tiny_config, stages=averaged_stages, skip_stages=skip)
+    resumed.load_checkpoint(tmp_path / 'inside_the_window.pt')
+    resumed.step()
+    again = _state(resumed)
+    assert all(torch.equal(again[k], got[k]) for k in after[-1])

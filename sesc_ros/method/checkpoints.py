@@ -80,6 +80,8 @@ def trainer_state(tr: Trainer) -> dict:
         'final_uncertainty': dict(tr.final_uncertainty),
         # R_{ref <- base} of velocity scaling at the estimated positions (train.levers_from_estimate)
         'lever_frame': tr.lever_frame if tr.lever_frame is not None else torch.zeros(0),
+        # the networks' weights averaged so far over the stage's last steps (train.stages.X.average_nets)
+        'net_average': tr.net_average.state_dict() if tr.net_average is not None else {},
     }
 
 
@@ -107,6 +109,8 @@ def restore_trainer_state(tr: Trainer, path: str | Path) -> None:
         tr.optimizer.load_state_dict(state['optimizer'])
         if tr.scheduler is not None and state.get('scheduler'):
             tr.scheduler.load_state_dict(state['scheduler'])
+        if tr.net_average is not None and state.get('net_average'):
+            tr.net_average.load_state_dict(state['net_average'])
     mon = tr.monitor
     mon.history.clear()
     for h in state['history']:

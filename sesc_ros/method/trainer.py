@@ -45,6 +45,7 @@ from .snapshot import Quality, Snapshot
 from .stage2_centres import translations_after_rotation
 from .stage2_check import FRACTIONS, check_corrections
 from .step_guard import StepGuard
+from .weight_average import TailAverage
 
 MAX_LOG_ROWS = 20_000
 FINETUNE_MIN_GAIN_STEP = 0.03  # a stage-1 block that raised the yaw gain less than this ends the fine-tune
@@ -115,6 +116,8 @@ class Trainer:
         self.frozen = FrozenNetCache()  # what the frozen nets give each sample
         self.per_image = FrozenNetCache(MAX_IDENTITY_MB)  # what a sample's images alone give (never cleared)
         self.rig_size = 0.0  # a stage that keeps the rig's scale holds it at this size (m); 0: free
+        # the mean of the trained networks' weights over the stage's last train.stages.X.average_nets steps
+        self.net_average: TailAverage | None = None
         self.monitor = ConvergenceMonitor(cfg.train.window)
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
         self.final_uncertainty: dict[str, dict] = {}  # the end's per-camera 1-sigma (photometric_uncertainty)
@@ -168,6 +171,8 @@ class Trainer:
             p.requires_grad_(stage.train_extrinsics and any(p is q for q in rig_params) and p.numel() > 0)
         s = stage.settings
         self.rig_size = m.rig.size() if stage.keep_scale and stage.train_extrinsics else 0.0  # 0: free
+        trained = [net for net, on in ((m.depth_net, stage.train_depth), (m.pose_net, stage.train_pose)) if on]
+        self.net_average = TailAverage(trained) if trained and s.average_nets > 0 else None
         groups = []
         if stage.train_depth:
             groups.append({'params': list(m.depth_net.parameters()), 'lr': s.lr_nets})
@@ -527,6 +532,8 @@ class Trainer:
         self.stage_step += 1
         self.global_step += 1
         self.samples_seen += len(samples)
+        if self.net_average is not None and self.stage_step > stage.settings.steps - stage.settings.average_nets:
+            self.net_average.add()
         E = self.rig.as_numpy()
         self.monitor.record(E, losses['total'])
         self.monitor.record_motion(samples)
@@ -541,6 +548,8 @@ class Trainer:
         if done and not converged and self.stage_step < stage.extend_to and self._extend_finetune(stage):
             done = False
         if done:
+            if self.net_average is not None:  # the frozen networks of the stages after it are the mean
+                self.net_average.apply()
             if stage.average_window:
                 self.rig.set_extrinsics(self.monitor.window_mean())
                 if self.rig_size:  # the mean of positions on a sphere lies just inside it
