@@ -94,8 +94,9 @@ class StageConfig:
                                            # resolution (frozen networks' depth resized; the polish
                                            # only); 0 = the training resolution
     average_nets: int = 0                  # the networks (a stage that trains them) end the stage as the mean
-                                           # of their weights and BatchNorm statistics over its last N steps
-                                           # (method/weight_average.py); 1: the last step's; 0 = the table's
+                                           # of their weights and BatchNorm statistics over its last N steps,
+                                           # at most its second half (method/weight_average.py); 1: the last
+                                           # step's; 0 = the table's (none)
     depth_scale: str = ''                  # camera | fixed: whether a stage with the depth net frozen learns
                                            # one depth scale per camera against the temporal term (the
                                            # velocity's metric scale); '' = the table's

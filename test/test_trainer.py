@@ -562,9 +562,11 @@ def test_cpu_networks_run_channels_last_with_the_plain_layouts_outputs_and_porta
 
 def test_stage_4_can_end_on_the_mean_of_its_last_steps_weights_and_resumes_that_mean(tiny_config, tmp_path):
     """train.stages.end_to_end.average_nets=N: the networks leave stage 4 as the mean of their weights
-    and BatchNorm statistics after each of its last N steps (the same trajectory until then), and a
-    checkpoint taken inside those steps resumes the mean where it stood."""
-    stages = {**SHORT, 'end_to_end': {'steps': 4, 'lr_nets': 1e-2}}  # steps far apart next to the rounding
+    and BatchNorm statistics after each of its last N steps, at most its second half (the same
+    trajectory until then; 1 keeps the last step's), and a checkpoint taken inside those steps resumes
+    the mean where it stood."""
+    # steps far apart next to the rounding; average_nets 1: the last step's weights (no mean)
+    stages = {**SHORT, 'end_to_end': {'steps': 4, 'lr_nets': 1e-2, 'average_nets': 1}}
     skip = ['monodepth', 'rotation', 'extrinsics', 'polish']
     plain = _trainer(tiny_config, stages=stages, skip_stages=skip)
     nets = ('depth_net.', 'pose_net.')
@@ -572,7 +574,7 @@ def test_stage_4_can_end_on_the_mean_of_its_last_steps_weights_and_resumes_that_
     while not plain.finished:
         plain.step()
         after.append({k: v for k, v in _state(plain).items() if k.startswith(nets) and v.is_floating_point()})
-    averaged_stages = {**stages, 'end_to_end': {**stages['end_to_end'], 'average_nets': 2}}
+    averaged_stages = {**stages, 'end_to_end': {'steps': 4, 'lr_nets': 1e-2, 'average_nets': 150}}  # capped: 2
     averaged = _trainer(tiny_config, stages=averaged_stages, skip_stages=skip)
     for _ in range(3):
         averaged.step()

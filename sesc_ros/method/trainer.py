@@ -203,6 +203,12 @@ class Trainer:
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
 
+    @staticmethod
+    def _average_window(stage: Stage) -> int:
+        """The stage's last steps whose networks are averaged: train.stages.X.average_nets, at most the
+        stage's second half (a shortened stage averages what is past its middle, not its start)."""
+        return min(stage.settings.average_nets, max(stage.settings.steps // 2, 1))
+
     def _extend_finetune(self, stage: Stage) -> bool:
         """At the end of a stage-1 fine-tune block: one more block while the pose net follows less
         than train.finetune_min_yaw_gain of the odometry's turning and still gains on it.
@@ -532,7 +538,7 @@ class Trainer:
         self.stage_step += 1
         self.global_step += 1
         self.samples_seen += len(samples)
-        if self.net_average is not None and self.stage_step > stage.settings.steps - stage.settings.average_nets:
+        if self.net_average is not None and self.stage_step > stage.settings.steps - self._average_window(stage):
             self.net_average.add()
         E = self.rig.as_numpy()
         self.monitor.record(E, losses['total'])
