@@ -15,3 +15,10 @@ calibrator:
     train:
       threads: 0                   # auto: every core offline, all but one in the live node
       init_checkpoint: checkpoints/stage1_ddad6_96x160.pt   # depth/pose nets transfer; fine-tune stage 1
+      stages:
+        # the polish sets the baseline at the frozen depth's scale: freeze the mean of stage 4's networks
+        # over its last 150 steps, not its last, noisy iterate. Two held-out drives, three training
+        # seeds each: 6.1 mm / 0.041 deg -> 4.8 mm / 0.026 deg, along the baseline 3.8 -> 1.5 mm.
+        # Not the table's default: on the ddad6 surround rig it turned the cameras 0.06 deg further
+        # (docs/benchmarks.md "Session 30").
+        end_to_end: {average_nets: 150}

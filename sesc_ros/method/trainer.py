@@ -553,6 +553,8 @@ class Trainer:
         done = self.stage_step >= stage.settings.steps or converged
         if done and not converged and self.stage_step < stage.extend_to and self._extend_finetune(stage):
             done = False
+            if self.net_average is not None:  # the mean is of the last block's tail, not of every block's
+                self.net_average = TailAverage(self.net_average.modules)
         if done:
             if self.net_average is not None:  # the frozen networks of the stages after it are the mean
                 self.net_average.apply()
