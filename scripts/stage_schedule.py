@@ -89,7 +89,10 @@ def main() -> None:
               f'error {_errors(trainer, gt, ref)}', flush=True)
         trainer.save_checkpoint(cache)
     if args.after_stage3 or args.after_stage4:
-        cache3 = cache.with_name(cache.name.replace('stage2', 'stage3'))
+        # named after the stage-2 cache; a name without 'stage2' gets a suffix (a plain replace would
+        # name the stage-3 state after the stage-2 file itself, which then counts as stage 3 done)
+        cache3 = cache.with_name(cache.name.replace('stage2', 'stage3') if 'stage2' in cache.name
+                                 else f'{cache.stem}_stage3{cache.suffix}')
         if not cache3.exists():
             _shared_stage(Trainer(ing.cfg, names, ing.samples, prior=prior), cache, cache3, 'extrinsics', gt, ref)
         cache = cache3
