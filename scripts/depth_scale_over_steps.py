@@ -30,11 +30,15 @@ from sesc_ros.method.trainer import Trainer
 from sesc_ros.sample import collate
 
 
+def _target_depth(depth_net: nn.Module, model, batch) -> torch.Tensor:
+    """The finest-scale depth of every camera's frame t (rows sample-major), as SescModel.forward gives it."""
+    return depth_net(batch.images.flatten(0, 1)[:, 1], model.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])[0]
+
+
 def _ratios(depth_net: nn.Module, truth, model) -> np.ndarray:
-    batch = truth.batch
-    B, N = batch.size
+    B, N = truth.batch.size
     with torch.no_grad():
-        pred = depth_net(batch.images.flatten(0, 1)[:, 1], model.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])[0]
+        pred = _target_depth(depth_net, model, truth.batch)
     return depth_median_ratios(pred.reshape(B, N, *pred.shape[1:]), truth.true_depth).cpu().numpy()
 
 
@@ -48,8 +52,7 @@ def _recomputed(depth_net: nn.Module, samples, device, model) -> nn.Module:
     net.train()
     with torch.no_grad():
         for s in samples:
-            b = collate([s], device)
-            net(b.images.flatten(0, 1)[:, 1], model.intrinsics(b.K).flatten(0, 1)[:, 0, 0])
+            _target_depth(net, model, collate([s], device))
     return net.eval()
 
 

@@ -242,3 +242,7 @@ def test_the_composed_warp_grid_is_the_per_pixel_projection_and_its_gradient():
     want = torch.autograd.grad((ref_grid * w).sum() + ref_z.sum(), [depth, T])
     for a, b in zip(got, want, strict=True):
         assert torch.allclose(a, b, atol=1e-10)
+    # float32 images and intrinsics with float64 transforms (the rig's dtype) compose in the transforms' dtype
+    grid32, valid32 = warp_grid(depth.detach().float(), K_t.float(), K_s.float(), T.detach(), hw, row0)
+    assert grid32.dtype == torch.float32 and torch.equal(valid32.bool(), ref_valid)
+    assert torch.allclose(grid32[inside], ref_grid.detach()[inside].float(), atol=1e-5)

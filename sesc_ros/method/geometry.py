@@ -131,7 +131,7 @@ def _to_source_grid(K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
     (align_corners) and ``q[2]`` its depth in the source camera: the back-projection, the rigid
     motion, the projection and the grid's normalisation composed once per pair, not once per pixel."""
     Hs, Ws = source_hw
-    to_grid = K_source.new_tensor([[2.0 / (Ws - 1), 0.0, -1.0], [0.0, 2.0 / (Hs - 1), -1.0], [0.0, 0.0, 1.0]])
+    to_grid = T_source_target.new_tensor([[2.0 / (Ws - 1), 0.0, -1.0], [0.0, 2.0 / (Hs - 1), -1.0], [0.0, 0.0, 1.0]])
     P = to_grid @ K_source.to(T_source_target.dtype)[:, :3, :3]
     A = P @ T_source_target[:, :3, :3] @ torch.linalg.inv(K_target.to(T_source_target.dtype)[:, :3, :3])
     return A, P @ T_source_target[:, :3, 3:4]
