@@ -30,15 +30,10 @@ from sesc_ros.method.trainer import Trainer
 from sesc_ros.sample import collate
 
 
-def _target_depth(depth_net: nn.Module, model, batch) -> torch.Tensor:
-    """The finest-scale depth of every camera's frame t (rows sample-major), as SescModel.forward gives it."""
-    return depth_net(batch.images.flatten(0, 1)[:, 1], model.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])[0]
-
-
 def _ratios(depth_net: nn.Module, truth, model) -> np.ndarray:
     B, N = truth.batch.size
     with torch.no_grad():
-        pred = _target_depth(depth_net, model, truth.batch)
+        pred = model.predict_depth(truth.batch, depth_net)[0]
     return depth_median_ratios(pred.reshape(B, N, *pred.shape[1:]), truth.true_depth).cpu().numpy()
 
 
@@ -52,7 +47,7 @@ def _recomputed(depth_net: nn.Module, samples, device, model) -> nn.Module:
     net.train()
     with torch.no_grad():
         for s in samples:
-            _target_depth(net, model, collate([s], device))
+            model.predict_depth(collate([s], device), net)
     return net.eval()
 
 

@@ -101,6 +101,8 @@ def main() -> None:
     ap.add_argument('--rescale-net-depth', action='store_true',
                     help="each camera's net depth divided by its median ratio to the true depth (a per-camera "
                          'scale error taken out: what the net depth\'s shape alone does to the minimum)')
+    ap.add_argument('--rotations-only', action='store_true',
+                    help='the Newton step in the rotations alone, the centres held at the truth')
     ap.add_argument('--frames', type=int, default=0, choices=(0, 1),
                     help='1: same-time pairs alone (spatial_frames 1); 0: also the spatio-temporal pairs')
     args = ap.parse_args()
@@ -118,8 +120,7 @@ def main() -> None:
     E_true = torch.from_numpy(np.stack([truth.ground_truth.camera(n).T_cam_from_ref for n in names])).to(dev)
     with torch.no_grad():
         net_motion = model.predict_poses(batch)
-        K = model.intrinsics(batch.K)
-        net_depth = model.depth_net(batch.images.flatten(0, 1)[:, 1], K.flatten(0, 1)[:, 0, 0])[0]
+        net_depth = model.predict_depth(batch)[0]
         net_depth = net_depth.reshape(B, N, 1, *batch.images.shape[-2:])
     if args.rescale_net_depth:
         ratio = depth_median_ratios(net_depth, truth.true_depth)
@@ -140,7 +141,12 @@ def main() -> None:
             line = f'{VARIANT_NAMES[key]} ({time.perf_counter() - t0:.0f} s): Adam from the truth, where it went'
         else:
             g = objective.gradient(torch.zeros(objective.p, dtype=torch.float64, device=dev))
-            vals, vecs = torch.linalg.eigh(curvature(objective))
+            H = curvature(objective)
+            if args.rotations_only:  # rows / columns of the centres out: those stay at the truth
+                rot = torch.tensor([i % 6 < 3 for i in range(objective.p)], device=dev)
+                H = H * rot[:, None] * rot[None, :] + torch.diag((~rot).to(H.dtype))
+                g = g * rot
+            vals, vecs = torch.linalg.eigh(H)
             keep = vals > 1e-9 * vals.abs().max()
             step = line_search(objective, -((vecs[:, keep] / vals[keep]) @ vecs[:, keep].T @ g))
             line = f'{VARIANT_NAMES[key]} ({time.perf_counter() - t0:.0f} s): minimum minus truth'

@@ -3,6 +3,7 @@
     git worktree add ../old 15485a0   # the commit before issue 19
     .venv/bin/python scripts/step_against_old.py ../old . bags/ddad6_sample config/ddad6.yaml \
         [--rounds 8] [--steps 5] [--warm 10] [--stages extrinsics,end_to_end] [--fill-caches]
+        [--new-set KEY=VALUE ...]
 
 `sesc bench step` run once per checkout reads 25 steps of each stage minutes apart, and on a shared
 machine the drift between two such runs is as large as the effect (docs/benchmarks.md "Session 28").
@@ -30,14 +31,15 @@ from run_checkout import use_checkout  # (scripts/, this script's folder)
 STAGES = ('extrinsics', 'end_to_end')
 
 
-def _trainer(root: Path, bag: str, config: Path, stage: str, steps: int):
+def _trainer(root: Path, bag: str, config: Path, stage: str, steps: int, overrides: list[str]):
     use_checkout(str(root))
     import sesc_ros
     if not sesc_ros.__file__.startswith(str(root)):
         raise SystemExit(f'imported {sesc_ros.__file__}, not {root}')
     from sesc_ros.calibrate import ingest_bag  # (both layouts)
     from sesc_ros.config import load_config
-    ing = ingest_bag(bag, load_config(str(config)), progress=False)
+    cfg = load_config(str(config), overrides) if overrides else load_config(str(config))
+    ing = ingest_bag(bag, cfg, progress=False)
     if (root / 'sesc_ros' / 'bench' / 'step.py').exists():
         from sesc_ros.bench.step import single_stage_trainer
         return single_stage_trainer(ing, stage, steps)
@@ -50,10 +52,11 @@ def _trainer(root: Path, bag: str, config: Path, stage: str, steps: int):
     return trainer
 
 
-def worker(root: Path, bag: str, config: str, stage: str, steps: int, warm: int, fill: bool) -> None:
+def worker(root: Path, bag: str, config: str, stage: str, steps: int, warm: int, fill: bool,
+           overrides: list[str]) -> None:
     """Set up, warm up, say 'ready'; then answer each 'run K' line with the seconds of K steps."""
     root = root.resolve()
-    trainer = _trainer(root, bag, root / config, stage, steps)
+    trainer = _trainer(root, bag, root / config, stage, steps, overrides)
     import torch
     if fill and hasattr(trainer, 'fill_caches'):  # a tree without per-sample caches has nothing to fill
         trainer.fill_caches()
@@ -82,11 +85,15 @@ def main() -> None:
                     help="fill each tree's per-sample caches first (a tree that has them): the steady state of a "
                          "calibration's stage, whose samples were all drawn before (stage 4 follows stage 3's 1200 "
                          "steps over about 200 samples)")
+    ap.add_argument('--new-set', action='append', default=[], metavar='KEY=VALUE',
+                    help="a config override for the new tree alone, e.g. the old tree's loss where a default "
+                         'changed since (--new-set train.crop_bottom=0.25)')
+    ap.add_argument('--set', action='append', default=[], help=argparse.SUPPRESS)  # (a worker's overrides)
     ap.add_argument('--worker', metavar='STAGE', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         worker(args.old, args.bag, args.config, args.worker, args.warm + args.rounds * args.steps + 5, args.warm,
-               args.fill_caches)
+               args.fill_caches, args.set)
         return
     for stage in args.stages.split(','):
         procs, threads = {}, {}
@@ -94,7 +101,8 @@ def main() -> None:
             procs[name] = subprocess.Popen(
                 [sys.executable, __file__, str(root), str(root), args.bag, args.config, '--worker', stage,
                  '--rounds', str(args.rounds), '--steps', str(args.steps), '--warm', str(args.warm)]
-                + (['--fill-caches'] if args.fill_caches else []),
+                + (['--fill-caches'] if args.fill_caches else [])
+                + [a for kv in (args.new_set if name == 'new' else []) for a in ('--set', kv)],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
             reply = procs[name].stdout.readline().split()
             if not reply or reply[0] != 'ready':

@@ -60,7 +60,7 @@ def main() -> None:
         model.predict_poses(batch).sum().backward()
 
     def depth() -> None:
-        d = model.depth_net(batch.images.flatten(0, 1)[:, 1], batch.K.flatten(0, 1)[:, 0, 0])
+        d = model.predict_depth(batch)
         sum(x.mean() for x in d).backward()
 
     def losses() -> None:

@@ -58,7 +58,7 @@ def bench_alongtrack(bag: str, cfg: Config, checkpoint: str | None = None, every
     with torch.no_grad():
         net_motion = model.predict_poses(batch)
         K = model.intrinsics(batch.K)
-        net_depth = model.depth_net(batch.images.flatten(0, 1)[:, 1], K.flatten(0, 1)[:, 0, 0])[0]
+        net_depth = model.predict_depth(batch)[0]
     depths = {'true depth': truth.true_depth.flatten(0, 1), 'net depth': net_depth}
     motions = {'true motion': truth.true_motion, 'net motion': net_motion}
     masks = model.masks[:, None].expand(N, B, 1, H, W) if model.use_masks else None

@@ -123,7 +123,7 @@ def bench_scale(bag: str, cfg: Config, checkpoint: str | None = None, every: int
     result: dict = {'samples': B, 'cameras': {}}
     with torch.no_grad():
         P = model.predict_poses(batch)
-        pred = model.depth_net(batch.images.flatten(0, 1)[:, 1], model.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])[0]
+        pred = model.predict_depth(batch)[0]
         pred = pred.reshape(B, N, 1, H, W)
         rotvec = matrix_to_axis_angle(P[..., :3, :3].double())
         true_rotvec = matrix_to_axis_angle(true_P_t[..., :3, :3].double())

@@ -182,6 +182,12 @@ class SescModel(nn.Module):
         T_next = T[B * N:]
         return torch.stack([T_prev, T_next], 1).reshape(B, N, 2, 4, 4)
 
+    def predict_depth(self, batch: Batch, net: nn.Module | None = None) -> list[Tensor]:
+        """Depth of every camera's frame t, per decoder scale (B*N, 1, H, W), rows sample-major: the depth
+        net (or ``net``, a copy of it such as a weight average) at the intrinsics in use."""
+        net = self.depth_net if net is None else net
+        return net(batch.images.flatten(0, 1)[:, 1], self.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])
+
     def forward(self, batch: Batch, with_depth: bool = True, grad_pose: bool = True,
                 grad_depth: bool = True, with_poses: bool = True) -> Forward:
         poses = None
@@ -190,9 +196,8 @@ class SescModel(nn.Module):
                 poses = self.predict_poses(batch)
         depth = None
         if with_depth:
-            imgs = batch.images.flatten(0, 1)
             with torch.set_grad_enabled(grad_depth and torch.is_grad_enabled()), record_function('forward.depth_net'):
-                depth = self.depth_net(imgs[:, 1], self.intrinsics(batch.K).flatten(0, 1)[:, 0, 0])
+                depth = self.predict_depth(batch)
         return Forward(depth, poses)
 
     def _temporal(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None, scales: int) -> Tensor:
