@@ -313,6 +313,14 @@ def test_batched_rig_losses_equal_the_per_camera_definition(tiny_config, tmp_pat
     torch.manual_seed(0)
     cached = model.losses(batch, Forward(depth, poses, identity), frozenset({'temporal'}))['temporal'].item()
     assert cached == terms['temporal'].item()
+    # a crop (the reference release's bottom quarter, for a vehicle body in view) leaves the same rows out
+    from dataclasses import replace
+    cropped = replace(cfg.train, crop_bottom=0.25)
+    model.cfg = replace(cfg, train=cropped)
+    spatial_c = model.losses(batch, out, frozenset({'spatial'}))['spatial'].item()
+    _, reference_c = _per_camera_reference(model, batch, out, cropped)
+    assert spatial_c == pytest.approx(reference_c.item(), rel=1e-6)
+    assert spatial_c != pytest.approx(spatial.item(), rel=1e-3)
 
 
 def test_the_hand_written_box_filter_backward_is_the_exact_adjoint():
