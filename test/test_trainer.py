@@ -574,7 +574,7 @@ def test_stage_4_can_end_on_the_mean_of_its_last_steps_weights_and_resumes_that_
     while not plain.finished:
         plain.step()
         after.append({k: v for k, v in _state(plain).items() if k.startswith(nets) and v.is_floating_point()})
-    averaged_stages = {**stages, 'end_to_end': {'steps': 4, 'lr_nets': 1e-2, 'average_nets': 150}}  # capped: 2
+    averaged_stages = {**stages, 'end_to_end': {**stages['end_to_end'], 'average_nets': 150}}  # capped: 2
     averaged = _trainer(tiny_config, stages=averaged_stages, skip_stages=skip)
     for _ in range(3):
         averaged.step()
