@@ -41,6 +41,16 @@ def _errors(trainer: Trainer, gt, reference: str) -> tuple[float, float]:
     return mean_errors(extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), reference))
 
 
+def _print_axes(what: str, trainer: Trainer, gt, reference: str) -> None:
+    """Each camera's rotation error about the reference's x / y / z and centre error (the error table's
+    columns): which axis a variant changes, not only the means."""
+    print(f'    {what}: rotation about x / y / z deg, centre x / y / z mm', flush=True)
+    for e in extrinsic_errors(trainer.snapshot().extrinsics, gt.extrinsics(), reference):
+        r, c = e.rotation_error_deg, [1e3 * v for v in e.position_error_m]
+        print(f'      {e.name:<12} {r[0]:+.3f} {r[1]:+.3f} {r[2]:+.3f}   {c[0]:+6.1f} {c[1]:+6.1f} {c[2]:+6.1f}',
+              flush=True)
+
+
 def _shared_stage(trainer: Trainer, start: Path, end: Path, stage: str, gt, reference: str) -> None:
     """Run ``stage`` once from the state in ``start`` and keep the state at its end in ``end``."""
     trainer.load_checkpoint(start)
@@ -112,6 +122,8 @@ def main() -> None:
         while not trainer.finished:
             stage = trainer.stage.name
             trainer.step()
+            if trainer.finished or trainer.stage.name != stage:
+                _print_axes(f'{name} after {stage}', trainer, gt, ref)
             if (trainer.global_step - start) % EVERY == 0 or trainer.finished:
                 curve.append((trainer.global_step - start, round(time.perf_counter() - t0, 1), stage,
                               *_errors(trainer, gt, ref)))

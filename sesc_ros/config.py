@@ -168,6 +168,10 @@ class TrainConfig:
     stage2_check: bool = True              # a camera with a prior goes back to its start where the overlap's
                                            # same-time spatial term is lower there than at stage 2's change
                                            # (method/stage2_check.py)
+    rig_positions: str = 'translation'     # what stages 3 on move as a camera's position: translation (t of
+                                           # T_cam<-ref, which a turn of the camera swings about the reference)
+                                           # | centre (the camera centre in the reference frame, which a turn
+                                           # leaves in place; method/rig.py)
     stage2_keep: str = 'common'            # where stage 2's new rotations leave a prior's camera centres (it
                                            # trains rotations alone): position (where the start put them) |
                                            # common (turned together by the cameras' mean correction, the
@@ -239,6 +243,8 @@ class Config:
             raise ConfigError(f'node.input_qos: sensor_data or reliable, got {self.node.input_qos!r}')
         if self.node.after_convergence not in ('refine', 'idle'):
             raise ConfigError(f'node.after_convergence: refine or idle, got {self.node.after_convergence!r}')
+        if self.train.rig_positions not in ('translation', 'centre'):
+            raise ConfigError(f'train.rig_positions: translation or centre, got {self.train.rig_positions!r}')
         if self.train.stage2_keep not in STAGE2_KEEP_RULES:
             raise ConfigError(f'train.stage2_keep: one of {", ".join(STAGE2_KEEP_RULES)}, '
                               f'got {self.train.stage2_keep!r}')

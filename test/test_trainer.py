@@ -591,3 +591,59 @@ def test_stage_4_can_end_on_the_mean_of_its_last_steps_weights_and_resumes_that_
     resumed.step()
     again = _state(resumed)
     assert all(torch.equal(again[k], got[k]) for k in after[-1])
+
+
+def test_centre_positions_keep_the_transforms_and_a_turn_leaves_the_centre_in_place():
+    """train.rig_positions=centre: the same T_cam<-ref in either parametrization, a change of the Euler
+    angles turns a camera on the spot instead of swinging it about the reference, and checkpoints
+    written before the option (no ``centred`` entry) read back as translations."""
+    from sesc_ros.method.rig import LearnableRig
+
+    prior = _spread_prior()
+    prior['back'][:3, :3] = np.diag([-1.0, 1.0, -1.0])  # a rear camera two metres back
+    rig = LearnableRig(['front', 'left', 'back'], 'front', prior=prior)
+    before = rig.stacked().detach().clone()
+    old_format = {k: v.clone() for k, v in rig.state_dict().items() if k != 'centred'}
+
+    def centre(E: torch.Tensor) -> torch.Tensor:
+        return -(E[:3, :3].T @ E[:3, 3])
+
+    for on in (True, False, True):
+        rig.use_centres(on)
+        assert rig.is_centred == on
+        assert torch.allclose(rig.stacked(), before, atol=1e-12)
+        assert torch.allclose(rig.translations(), before[:, :3, 3], atol=1e-12)
+    with torch.no_grad():
+        rig.euler[1] += 0.01  # the rear camera turned by about half a degree
+    assert torch.allclose(centre(rig.stacked()[2]), centre(before[2]), atol=1e-12)
+    rig.set_translations([1], before[2, :3, 3][None])  # a translation is written as one, in either mode
+    assert torch.allclose(rig.translations()[2], before[2, :3, 3], atol=1e-12)
+    rig.use_centres(False)
+    with torch.no_grad():
+        rig.euler[1] += 0.01
+    assert (centre(rig.stacked()[2]) - centre(before[2])).norm() > 0.015  # 2 m x 0.01 rad: swung 2 cm
+    rig.load_state_dict(old_format)
+    assert not rig.is_centred and torch.equal(rig.stacked(), before)
+
+
+def test_photometric_stages_move_centres_when_told_and_a_resume_is_exact(tiny_config, tmp_path):
+    full = _trainer(tiny_config, rig_positions='centre')
+    modes = []
+    while not full.finished:
+        full.step()
+        modes.append((full.stage.name if not full.finished else 'done', full.rig.is_centred))
+    assert ('rotation', False) in modes and ('end_to_end', True) in modes  # stage 2 keeps translations
+    assert _trainer(tiny_config).rig.is_centred is False  # the default
+    first = _trainer(tiny_config, tmp_path, rig_positions='centre')
+    for _ in range(8):  # inside stage 3, after its first steps in centres
+        first.step()
+    assert first.stage.name == 'extrinsics' and first.rig.is_centred
+    first.save_checkpoint()
+    resumed = _trainer(tiny_config, tmp_path, rig_positions='centre')
+    resumed.load_checkpoint(tmp_path / 'checkpoint.pt')
+    while not resumed.finished:
+        resumed.step()
+    a, b = _state(full), _state(resumed)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert np.array_equal(full.snapshot().extrinsics['back'], resumed.snapshot().extrinsics['back'])

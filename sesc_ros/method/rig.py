@@ -1,7 +1,13 @@
 """The learnable rig: per-camera extrinsics ``E_i = T_{cam_i <- ref}`` (float64 Euler + translation).
 The reference camera has no parameters (identity). Optional per-sequence residuals (the paper's
 variant for fleets and drifting drives): sequence s sees ``D_i^s E_i`` with a small learned ``D_i^s``.
-Learned intrinsics (SESC(I)) live in model.SescModel."""
+Learned intrinsics (SESC(I)) live in model.SescModel.
+
+The ``translation`` parameter holds either ``t`` of ``T_{cam <- ref}`` or, once ``use_centres`` is on,
+the camera's centre ``c`` in the reference frame (``t = -R c``). With ``t`` a camera turned by its
+Euler angles swings its centre about the reference by ``|t|`` per radian (5 cm per degree at 2.8 m),
+so an optimiser that turns a far camera on the spot has to move four coupled parameters together;
+with ``c`` a turn is one parameter's change and a shift another's."""
 
 from __future__ import annotations
 
@@ -31,6 +37,10 @@ class LearnableRig(nn.Module):
                 euler[i] = torch.tensor(BACKWARD_EULER, dtype=torch.float64)
         self.euler = nn.Parameter(euler)
         self.translation = nn.Parameter(torch.zeros(len(self.others), 3, dtype=torch.float64))
+        # 1: ``translation`` holds the camera centres (use_centres); in the state dict so that a
+        # checkpoint's parameters read back as they were written
+        self.register_buffer('centred', torch.zeros((), dtype=torch.float64))
+        self._centred = False  # the buffer as a Python bool (no device sync per transform)
         if prior is not None:
             self.set_extrinsics(prior)
         # per-sequence residuals, only with more than one sequence (zero: every sequence sees the shared rig)
@@ -39,9 +49,46 @@ class LearnableRig(nn.Module):
         self.seq_euler = nn.Parameter(torch.zeros(n_res, len(self.others), 3, dtype=torch.float64))
         self.seq_translation = nn.Parameter(torch.zeros(n_res, len(self.others), 3, dtype=torch.float64))
 
+    @property
+    def is_centred(self) -> bool:
+        return self._centred
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        # checkpoints written before the centre parametrization hold translations
+        state_dict.setdefault(prefix + 'centred', torch.zeros((), dtype=torch.float64))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self._centred = bool(self.centred)
+
+    @torch.no_grad()
+    def use_centres(self, on: bool) -> None:
+        """Hold the cameras' positions as centres (on) or as translations of ``T_{cam <- ref}`` (off);
+        the transforms stay the same (float64 rounding). The optimiser's state of ``translation`` is
+        in the other parametrization's units: switch between stages, not within one."""
+        if on == self.is_centred:
+            return
+        R = euler_to_matrix(self.euler)
+        v = self.translation[..., None]
+        self.translation.copy_(-(R.transpose(-1, -2) @ v if on else R @ v)[..., 0])
+        self.centred.fill_(1.0 if on else 0.0)
+        self._centred = on
+
+    @torch.no_grad()
+    def set_translations(self, rows: list[int], t: Tensor) -> None:
+        """Cameras ``rows`` (indices into ``others``) at ``t`` (len(rows), 3) of their ``T_{cam <- ref}``,
+        their rotations kept, in the parametrization in use."""
+        t = t.to(self.translation)
+        if self.is_centred:
+            t = -(euler_to_matrix(self.euler[rows]).transpose(-1, -2) @ t[..., None])[..., 0]
+        self.translation[rows] = t
+
+    def _transforms(self, euler: Tensor, position: Tensor) -> Tensor:
+        """(N-1, 4, 4) ``T_{cam <- ref}`` from Euler angles and ``translation``-style positions."""
+        R = euler_to_matrix(euler)
+        return make_transform(R, -(R @ position[..., None])[..., 0] if self.is_centred else position)
+
     def extrinsics(self) -> dict[str, Tensor]:
         """Name -> (4, 4) float64 ``T_{cam <- ref}`` (differentiable)."""
-        T = make_transform(euler_to_matrix(self.euler), self.translation)
+        T = self._transforms(self.euler, self.translation)
         out = {n: T[i] for i, n in enumerate(self.others)}
         out[self.reference] = torch.eye(4, dtype=torch.float64, device=self.euler.device)
         return out
@@ -53,10 +100,10 @@ class LearnableRig(nn.Module):
             if n in E:
                 M = torch.from_numpy(np.asarray(E[n], float)).to(self.euler)
                 self.euler[i] = matrix_to_euler(M[:3, :3])
-                self.translation[i] = M[:3, 3]
+                self.translation[i] = -M[:3, :3].T @ M[:3, 3] if self.is_centred else M[:3, 3]
 
     def size(self) -> float:
-        """The rig's scale: the RMS distance of the cameras from the reference (m)."""
+        """The rig's scale: the RMS distance of the cameras from the reference (m; ``|t| = |c|``)."""
         if not self.others:
             return 0.0
         return float(self.translation.detach().square().sum(-1).mean().sqrt())
@@ -100,8 +147,9 @@ class LearnableRig(nn.Module):
         return torch.stack(rows)
 
     def stacked_at(self, euler: Tensor, translation: Tensor) -> Tensor:
-        """(N, 4, 4) in the order of ``names`` for other values (N-1, 3) of the shared rig's parameters."""
-        T = make_transform(euler_to_matrix(euler), translation)
+        """(N, 4, 4) in the order of ``names`` for other values (N-1, 3) of the shared rig's parameters
+        (``translation`` in the parametrization in use)."""
+        T = self._transforms(euler, translation)
         return self._with_reference(T, torch.eye(4, dtype=T.dtype, device=T.device))
 
     def rotations(self) -> Tensor:
@@ -110,8 +158,12 @@ class LearnableRig(nn.Module):
         return self._with_reference(euler_to_matrix(self.euler), eye)
 
     def translations(self) -> Tensor:
-        """(N, 3) in the order of ``names`` (zero for the reference)."""
-        return self._with_reference(self.translation, torch.zeros(3, dtype=torch.float64, device=self.euler.device))
+        """(N, 3) ``t`` of each ``T_{cam <- ref}`` in the order of ``names`` (zero for the reference),
+        whichever parametrization is in use."""
+        t = self.translation
+        if self.is_centred:
+            t = -(euler_to_matrix(self.euler) @ t[..., None])[..., 0]
+        return self._with_reference(t, torch.zeros(3, dtype=torch.float64, device=self.euler.device))
 
     def as_numpy(self) -> dict[str, np.ndarray]:
         with torch.no_grad():

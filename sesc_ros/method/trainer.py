@@ -162,6 +162,8 @@ class Trainer:
         m.depth_log_scale.requires_grad_(stage.learn_depth_scale)
         learn_K = self.cfg.train.learn_intrinsics and not stage.full_batch_motion  # SESC(I): every stage but 2
         m.intrinsics_delta.requires_grad_(learn_K)
+        # the photometric stages move the cameras' centres where train.rig_positions says so (rig.py)
+        m.rig.use_centres(self.cfg.train.rig_positions == 'centre' and stage.refines_extrinsics)
         rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
         if stage.hold_rotations:
             rig_params = [p for p in rig_params if p is not m.rig.euler and p is not m.rig.seq_euler]
@@ -295,7 +297,7 @@ class Trainer:
         with torch.no_grad():
             t = translations_from_positions(rig.rotations(), self.positions, rig.names, rig.reference, R_ref_base)
             for n in self.from_positions:
-                rig.translation[rig.others.index(n)] = t[rig.names.index(n)].to(rig.translation)
+                rig.set_translations([rig.others.index(n)], t[rig.names.index(n)][None])
 
     def _place_by_hand_eye(self) -> None:
         """Translations no start gives, from how each camera moves as the vehicle turns (after
@@ -315,8 +317,8 @@ class Trainer:
         for i, f in fits.items():
             n = rig.names[i]
             centre = f.centre(R[i])
-            with torch.no_grad():  # the rig keeps stage 2's rotation; the fit's centre is what moves
-                rig.translation[rig.others.index(n)] = torch.from_numpy(-R[i] @ centre).to(rig.translation)
+            # the rig keeps stage 2's rotation; the fit's centre is what moves
+            rig.set_translations([rig.others.index(n)], torch.from_numpy(-R[i] @ centre)[None])
             self.hand_eye[n] = {'centre_m': np.round(centre, 4).tolist(),
                                 'centre_std_m': np.round(f.centre_std_m, 4).tolist(),
                                 'held_directions': np.round(f.held.T, 3).tolist(), 'pairs': f.pairs}
@@ -364,9 +366,9 @@ class Trainer:
         fitted = [k for k, n in enumerate(names) if not st2.verdict.get(n, {}).get('kept_start')]
         with torch.no_grad():
             R_start = euler_to_matrix(st2.fit_start.to(rig.euler))[rows]
-            t = translations_after_rotation(R_start, euler_to_matrix(rig.euler)[rows], rig.translation[rows],
-                                            rule, fitted)
-            rig.translation[rows] = t
+            t_now = rig.translations()[[rig.names.index(n) for n in names]]
+            rig.set_translations(rows, translations_after_rotation(R_start, euler_to_matrix(rig.euler)[rows], t_now,
+                                                                   rule, fitted))
 
     def _check_stage_2(self, start: torch.Tensor) -> None:
         """Each prior camera goes back to its start where the overlap's spatial term is lower there
