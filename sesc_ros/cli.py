@@ -20,6 +20,11 @@ DEMO_CONFIG = 'config/ddad6.yaml'
 DEMO_OVERRIDES = ['train.stages.monodepth.steps=150', 'train.stages.rotation.steps=600',
                   'train.stages.extrinsics.steps=450', 'train.stages.end_to_end.steps=150',
                   'train.stages.polish.steps=200',
+                  # the reference release's bottom crop, not the default 0: the demo's 450-step stage 3
+                  # leaves its rear cameras pitched, which the uncropped polish needs 400 steps to walk
+                  # back (0.0520 m / 0.348 deg in 4 min 59 s) where the cropped one's 200 do (0.0875 m /
+                  # 0.320 deg in 3 min 17 s): docs/benchmarks.md "Session 33"
+                  'train.crop_bottom=0.25',
                   # the final uncertainty costs six cameras about 3 minutes on 2 cores (docs/benchmarks.md):
                   # more than the demo's stage 4; --set train.uncertainty_samples=32 turns it on
                   'train.uncertainty_samples=0']

@@ -121,8 +121,10 @@ class TrainConfig:
     smooth_weight: float = 1e-3
     pose_rot_weight: float = 1.0
     pose_trans_weight: float = 1.0
-    crop_top: float = 0.15                 # rows excluded from the spatial loss
-    crop_bottom: float = 0.25
+    crop_top: float = 0.15                 # rows excluded from the spatial loss (top share, bottom share)
+    crop_bottom: float = 0.0               # the reference release's 0.25 leaves out the near ground, which is
+                                           # what tells a camera's turn from its shift (docs/benchmarks.md
+                                           # "Session 33"); mask the ego body per camera (cameras.X.mask)
     checkpoint_every: int = 100
     stop_after_steps: int = 0              # sesc calibrate: stop after this many steps in all and write
                                            # that state (a time box; --resume goes on); 0: the curriculum

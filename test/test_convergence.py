@@ -83,7 +83,10 @@ def test_learned_intrinsics_recover_a_wrong_focal_length(stereo_scene):
     before = model.intrinsics(batch.K)[0, :, 0, 0].detach().numpy()
     assert np.allclose(before / true_fx, 1.06)  # zero corrections: exactly the CameraInfo
     opt = torch.optim.Adam([model.intrinsics_delta], lr=5e-3)
-    for _ in range(40):
+    # 120 steps: where the correction settles (1.003 of the true focal length). At 40 it is still on
+    # its way: 1.026 with the spatial term's every row (the default since session 33), 1.011 with the
+    # bottom quarter cropped, which goes on to overshoot to 0.987 (docs/benchmarks.md "Session 33")
+    for _ in range(120):
         terms = model.losses(batch, out, frozenset({'temporal', 'spatial'}))
         opt.zero_grad()
         (terms['temporal'] + terms['spatial']).backward()
