@@ -23,6 +23,16 @@ from .geometry import euler_to_matrix, make_transform, matrix_to_euler
 BACKWARD_EULER = (math.pi, 0.0, math.pi)  # a 180 deg turn about the camera's y axis
 
 
+def _centre_of(R: Tensor, t: Tensor) -> Tensor:
+    """Camera centres ``c = -R^T t`` (..., 3) of ``T_{cam <- ref}`` with rotations ``R`` (..., 3, 3)."""
+    return -(R.transpose(-1, -2) @ t[..., None])[..., 0]
+
+
+def _translation_of(R: Tensor, c: Tensor) -> Tensor:
+    """Translations ``t = -R c`` of ``T_{cam <- ref}`` for camera centres ``c``: the inverse of _centre_of."""
+    return -(R @ c[..., None])[..., 0]
+
+
 class LearnableRig(nn.Module):
     def __init__(self, names: list[str], reference: str, backward: dict[str, bool] | None = None,
                  prior: dict[str, np.ndarray] | None = None, sequences: int = 1) -> None:
@@ -67,8 +77,7 @@ class LearnableRig(nn.Module):
         if on == self.is_centred:
             return
         R = euler_to_matrix(self.euler)
-        v = self.translation[..., None]
-        self.translation.copy_(-(R.transpose(-1, -2) @ v if on else R @ v)[..., 0])
+        self.translation.copy_(_centre_of(R, self.translation) if on else _translation_of(R, self.translation))
         self.centred.fill_(1.0 if on else 0.0)
         self._centred = on
 
@@ -77,14 +86,12 @@ class LearnableRig(nn.Module):
         """Cameras ``rows`` (indices into ``others``) at ``t`` (len(rows), 3) of their ``T_{cam <- ref}``,
         their rotations kept, in the parametrization in use."""
         t = t.to(self.translation)
-        if self.is_centred:
-            t = -(euler_to_matrix(self.euler[rows]).transpose(-1, -2) @ t[..., None])[..., 0]
-        self.translation[rows] = t
+        self.translation[rows] = _centre_of(euler_to_matrix(self.euler[rows]), t) if self.is_centred else t
 
     def _transforms(self, euler: Tensor, position: Tensor) -> Tensor:
         """(N-1, 4, 4) ``T_{cam <- ref}`` from Euler angles and ``translation``-style positions."""
         R = euler_to_matrix(euler)
-        return make_transform(R, -(R @ position[..., None])[..., 0] if self.is_centred else position)
+        return make_transform(R, _translation_of(R, position) if self.is_centred else position)
 
     def extrinsics(self) -> dict[str, Tensor]:
         """Name -> (4, 4) float64 ``T_{cam <- ref}`` (differentiable)."""
@@ -99,8 +106,9 @@ class LearnableRig(nn.Module):
         for i, n in enumerate(self.others):
             if n in E:
                 M = torch.from_numpy(np.asarray(E[n], float)).to(self.euler)
-                self.euler[i] = matrix_to_euler(M[:3, :3])
-                self.translation[i] = -M[:3, :3].T @ M[:3, 3] if self.is_centred else M[:3, 3]
+                R, t = M[:3, :3], M[:3, 3]
+                self.euler[i] = matrix_to_euler(R)
+                self.translation[i] = _centre_of(R, t) if self.is_centred else t
 
     def size(self) -> float:
         """The rig's scale: the RMS distance of the cameras from the reference (m; ``|t| = |c|``)."""
@@ -160,9 +168,7 @@ class LearnableRig(nn.Module):
     def translations(self) -> Tensor:
         """(N, 3) ``t`` of each ``T_{cam <- ref}`` in the order of ``names`` (zero for the reference),
         whichever parametrization is in use."""
-        t = self.translation
-        if self.is_centred:
-            t = -(euler_to_matrix(self.euler) @ t[..., None])[..., 0]
+        t = _translation_of(euler_to_matrix(self.euler), self.translation) if self.is_centred else self.translation
         return self._with_reference(t, torch.zeros(3, dtype=torch.float64, device=self.euler.device))
 
     def as_numpy(self) -> dict[str, np.ndarray]:
