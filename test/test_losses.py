@@ -56,6 +56,52 @@ def test_the_fused_photometric_error_is_the_definition_and_its_gradient():
     assert g_y.abs().sum() > 0
 
 
+def test_the_compiled_photometric_kernel_is_the_definition_on_whole_images_shared_targets_and_bands():
+    """The C kernel (float32 on the CPU) against the definition in float64, for each way the losses call
+    it: a target per prediction, one target row shared by several predictions, and a band of a wider
+    target's columns; the smallest images (2 x 2, where the reflection folds both ways) included. The
+    torch path (kernel off) gives the same. On a machine with a C compiler the kernel must build."""
+    import shutil
+
+    from sesc_ros.method.losses import photometric_kernel
+    from sesc_ros.method.losses.photometric import photometric_error_reference, select_target, target_stats
+
+    if any(shutil.which(c) for c in ('cc', 'gcc', 'clang')):
+        assert photometric_kernel.library() is not None, 'a C compiler is here but the kernel did not build'
+    g = torch.Generator().manual_seed(5)
+    cases = [(4, 4, 7, 9, 9, False), (2, 5, 2, 2, 2, True), (3, 6, 5, 12, 6, True), (2, 3, 9, 16, 16, True),
+             (1, 2, 3, 40, 17, True)]
+    try:
+        for targets, count, H, W_target, W, shared in cases:
+            image = torch.rand(targets, 3, H, W_target, generator=g)
+            image[0, :, :2] = 0.5  # a flat patch: sigma = 0
+            stats = target_stats(image)
+            rows = torch.randint(0, targets, (count,), generator=g) if shared else None
+            col0 = torch.randint(0, W_target - W + 1, (count,), generator=g) if W_target > W else None
+            if rows is None:
+                image = image[:count]
+                stats = target_stats(image)
+            chosen = select_target(stats, rows, col0, W) if rows is not None else stats
+            x = (chosen.image + 0.2 * torch.randn(chosen.image.shape, generator=g)).clamp(0, 1)
+            x[-1] = 1.0 - chosen.image[-1]  # anticorrelated: SSIM near -1
+            w = torch.rand(count, 1, H, W, generator=g)
+            reference_stats = target_stats(image.double())
+            reference_target = select_target(reference_stats, rows, col0, W) if rows is not None else reference_stats
+            xd = x.double().requires_grad_(True)
+            ref = photometric_error_reference(xd, reference_target)
+            (g_ref,) = torch.autograd.grad((ref * w.double()).sum(), xd)
+            for enabled in (True, False):
+                photometric_kernel.set_enabled(enabled)
+                xf = x.clone().requires_grad_(True)
+                err = photometric_error(xf, stats, rows, col0)
+                (g_x,) = torch.autograd.grad((err * w).sum(), xf)
+                assert err.shape == (count, 1, H, W)
+                assert torch.allclose(err.double(), ref, atol=2e-6), (targets, count, H, W, enabled)
+                assert torch.allclose(g_x.double(), g_ref, atol=2e-5 * g_ref.abs().max().item()), (H, W, enabled)
+    finally:
+        photometric_kernel.set_enabled(True)
+
+
 def test_smoothness_is_zero_for_constant_depth_and_edge_aware():
     img = torch.rand(1, 3, 16, 16)
     assert smoothness_loss(torch.full((1, 1, 16, 16), 5.0), img) == 0

@@ -2,7 +2,9 @@
 
 ``photometric_error`` runs as one autograd node with a hand-written backward (``_PhotometricError``):
 the SSIM's per-pixel arithmetic is a few dozen elementwise passes over the largest tensors of a
-step, and autograd's graph of it stores and replays each. ``ssim`` is the plain definition.
+step, and autograd's graph of it stores and replays each. ``ssim`` is the plain definition. On the CPU
+in float32 the same arithmetic runs as a compiled C kernel (``photometric_kernel``), which also reads a
+target shared by several predictions, or a band of its columns, in place instead of copying it per pair.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 from torch.nn import functional as F
+
+from . import photometric_kernel
 
 C1, C2 = 0.01**2, 0.03**2
 
@@ -175,6 +179,23 @@ class _PhotometricError(torch.autograd.Function):
         return g_x.add_(g_xx.mul_(x).mul_(2)).add_(g_xy.mul_(y)).add_(g_l1), None, None, None
 
 
+class _CompiledPhotometricError(torch.autograd.Function):
+    """``_PhotometricError`` through the compiled CPU kernel (``photometric_kernel``): one pass per image
+    forward, two backward, in place of two dozen passes over the whole batch, each prediction read
+    against its target's rows in place (``offsets``); the same arithmetic."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, y: Tensor, mu_y: Tensor, yy: Tensor, offsets: Tensor) -> Tensor:  # type: ignore[override]
+        x = x.contiguous()
+        ctx.save_for_backward(x, y, mu_y, yy, offsets)
+        return photometric_kernel.forward(x, (y, mu_y, yy), offsets)
+
+    @staticmethod
+    def backward(ctx, g: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
+        x, y, mu_y, yy, offsets = ctx.saved_tensors
+        return photometric_kernel.backward(x, (y, mu_y, yy), offsets, g.contiguous()), None, None, None, None
+
+
 def photometric_error_reference(pred: Tensor, target: Tensor | TargetStats) -> Tensor:
     """``photometric_error`` by its definition, through autograd (the tests' reference; a target
     that carries a gradient)."""
@@ -183,9 +204,31 @@ def photometric_error_reference(pred: Tensor, target: Tensor | TargetStats) -> T
     return 0.85 * ssim(pred, target).mean(1, keepdim=True) + 0.15 * l1
 
 
-def photometric_error(pred: Tensor, target: Tensor | TargetStats) -> Tensor:
-    """(B, C, H, W) images -> (B, 1, H, W) error; ``target`` may carry its precomputed stats."""
+def _band(x: Tensor, rows: Tensor, col0: Tensor, width: int) -> Tensor:
+    """``x[rows[b], :, :, col0[b]:col0[b] + width]`` as (len(rows), C, H, width): one copy of the bytes
+    needed (a copy of whole rows first, then a gather of columns, moved 2.6x the time)."""
+    return x.unfold(-1, width, 1)[rows, :, :, col0]
+
+
+def select_target(target: TargetStats, rows: Tensor, col0: Tensor | None = None, width: int = 0) -> TargetStats:
+    """The stats of target rows ``rows``, and with ``col0`` their columns ``col0[b]`` on (``width`` of them)."""
+    if col0 is None:
+        return target.select(rows)
+    return TargetStats(*(_band(t, rows, col0, width) for t in (target.image, target.mean, target.mean_sq)))
+
+
+def photometric_error(pred: Tensor, target: Tensor | TargetStats, rows: Tensor | None = None,
+                      col0: Tensor | None = None) -> Tensor:
+    """(B, C, H, W) images -> (B, 1, H, W) error; ``target`` may carry its precomputed stats. ``rows`` (B,):
+    compare ``pred[b]`` with target row ``rows[b]`` (a target shared by several views), and ``col0`` (B,):
+    with that row's columns from ``col0[b]`` on, as many as ``pred`` has (a band of a wider target)."""
     t = target if isinstance(target, TargetStats) else target_stats(target)
     if torch.is_grad_enabled() and any(v.requires_grad for v in (t.image, t.mean, t.mean_sq)):
-        return photometric_error_reference(pred, t)
+        return photometric_error_reference(pred, t if rows is None else select_target(t, rows, col0, pred.shape[-1]))
+    if photometric_kernel.applies(pred, t.image, t.mean, t.mean_sq):
+        y, mu_y, yy = (v.contiguous() for v in (t.image, t.mean, t.mean_sq))
+        offsets = photometric_kernel.target_offsets(y, rows, col0, pred.shape[0])
+        return _CompiledPhotometricError.apply(pred, y, mu_y, yy, offsets)
+    if rows is not None:
+        t = select_target(t, rows, col0, pred.shape[-1])
     return _PhotometricError.apply(pred, t.image, t.mean, t.mean_sq)

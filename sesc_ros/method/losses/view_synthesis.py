@@ -59,13 +59,6 @@ def overlap_columns(depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
         return start[:, None] + torch.arange(width, device=depth.device)
 
 
-def _take(x: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
-    """``x[rows[r], :, :, cols[r]]`` as (len(rows), C, H, len(cols[r])): the rows, then a gather of
-    the columns (several times faster than one advanced index over four dimensions)."""
-    C, H = x.shape[1:3]
-    return x.index_select(0, rows).gather(-1, cols[:, None, None, :].expand(-1, C, H, -1))
-
-
 def _pair_errors(sources: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
                  source_masks: Tensor | None, stats: TargetStats, rows_of_pair: Tensor, row0: int,
                  source_depths: Tensor | None = None, occlusion_margin: float = 0.0) -> Tensor:
@@ -75,15 +68,13 @@ def _pair_errors(sources: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, trans
     if cols is None:
         warped, valid = _warp_masked(sources, depth, K_t, K_s, transforms, source_masks, row0, source_depths,
                                      occlusion_margin)
-        return torch.where(valid > 0, photometric_error(warped, stats.select(rows_of_pair)), INVALID)
+        return torch.where(valid > 0, photometric_error(warped, stats, rows_of_pair), INVALID)
     index = cols[:, None, None, :].expand(*depth.shape[:3], cols.shape[1])
     K_band = K_t.clone()
     K_band[:, 0, 2] -= cols[:, 0].to(K_t.dtype)  # column j of the band is image column cols[r, 0] + j
     warped, valid = _warp_masked(sources, depth.gather(-1, index), K_band, K_s, transforms, source_masks, row0,
                                  source_depths, occlusion_margin)
-    band = TargetStats(*_take(torch.cat([stats.image, stats.mean, stats.mean_sq], 1), rows_of_pair, cols)
-                       .split(stats.image.shape[1], 1))
-    err = torch.where(valid > 0, photometric_error(warped, band), INVALID)
+    err = torch.where(valid > 0, photometric_error(warped, stats, rows_of_pair, cols[:, 0]), INVALID)
     return err.new_full(depth.shape, INVALID).scatter(-1, index, err)
 
 
@@ -98,7 +89,7 @@ def identity_error(target: Tensor, contexts: list[Tensor], stats: TargetStats | 
     (context, row). It depends on the images alone, so a trainer may compute it once per sample."""
     stats = stats or target_stats(target)
     rows = torch.arange(target.shape[0], device=target.device).repeat(len(contexts))
-    return photometric_error(torch.cat(contexts), stats.select(rows))
+    return photometric_error(torch.cat(contexts), stats, rows)
 
 
 def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tensor,
@@ -120,12 +111,12 @@ def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tens
         return x.repeat(S, *([1] * (x.dim() - 1)))
 
     stats = target_stats(target)
-    tiled = stats.select(torch.arange(B, device=target.device).repeat(n * S))  # rows (context, scale, row)
+    tiled = torch.arange(B, device=target.device).repeat(n * S)  # the target row of each (context, scale, row)
     K_rows = rep(K).repeat(n, 1, 1)
     mask_rows = None if mask is None else rep(mask).repeat(n, 1, 1, 1)
     warped, valid = _warp_masked(torch.cat([rep(c) for c in contexts]), depth.repeat(n, 1, 1, 1), K_rows, K_rows,
                                  torch.cat([rep(p) for p in poses]), mask_rows)
-    err = photometric_error(warped, tiled)
+    err = photometric_error(warped, stats, tiled)
     reproj = torch.where(valid > 0, err, INVALID).chunk(n)
     # the identity reprojection does not depend on depth or pose: once per context, shared by the scales
     if identity is None:
