@@ -10,7 +10,7 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={PACKAGE: ['py.typed', 'method/losses/*.c']},  # the photometric kernel's source, built on first use
+    package_data={PACKAGE: ['py.typed', 'method/kernels/*.c', 'method/kernels/*.h']},  # the kernels' sources, built on first use
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
@@ -19,7 +19,7 @@ setup(
         (f'share/{PACKAGE}/checkpoints', glob('checkpoints/*.pt')),
     ],
     install_requires=['setuptools'],
-    zip_safe=False,  # the kernel's C source is compiled from its installed path
+    zip_safe=False,  # the kernels' C sources are compiled from its installed path
     maintainer='sesc_ros developers',
     maintainer_email='dev@sesc-ros.org',
     description='Targetless multi-camera extrinsic self-calibration (SESC) for ROS 2.',

@@ -36,9 +36,9 @@ mkdir -p "$venv/lib/sesc_ros"
 install -m 755 "$venv/bin/calibrator" "$venv/lib/sesc_ros/calibrator"
 # tf2_msgs (for /tf_static in and out) has no wheel: build it from its interface definition
 interfaces_or_warn
-# the photometric error's C kernel (built on first use anyway; here so that a missing compiler shows now)
-"$venv/bin/python" -c "from sesc_ros.method.losses import photometric_kernel as k; print('[setup] photometric kernel:', k.build())" \
-  || echo "[setup] WARNING: the photometric kernel could not be built (needs a C compiler): training runs" \
-    "on the torch path, 1.2-1.6x slower a step" >&2
+# the losses' C kernels (built on first use anyway; here so that a missing compiler shows now)
+"$venv/bin/python" -c "from sesc_ros.method import kernels; print('[setup] kernels:', *kernels.build_all())" \
+  || echo "[setup] WARNING: the C kernels could not be built (needs a C compiler): training runs on the" \
+    "torch code, 1.2-1.6x slower a step" >&2
 echo "$key" > "$stamp"
 echo "[setup] done"

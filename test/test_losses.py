@@ -63,7 +63,8 @@ def test_the_compiled_photometric_kernel_is_the_definition_on_whole_images_share
     torch path (kernel off) gives the same. On a machine with a C compiler the kernel must build."""
     import shutil
 
-    from sesc_ros.method.losses import photometric_kernel
+    from sesc_ros.method import kernels
+    from sesc_ros.method.kernels import photometric as photometric_kernel
     from sesc_ros.method.losses.photometric import photometric_error_reference, select_target, target_stats
 
     if any(shutil.which(c) for c in ('cc', 'gcc', 'clang')):
@@ -91,7 +92,7 @@ def test_the_compiled_photometric_kernel_is_the_definition_on_whole_images_share
             ref = photometric_error_reference(xd, reference_target)
             (g_ref,) = torch.autograd.grad((ref * w.double()).sum(), xd)
             for enabled in (True, False):
-                photometric_kernel.set_enabled(enabled)
+                kernels.set_enabled(enabled)
                 xf = x.clone().requires_grad_(True)
                 err = photometric_error(xf, stats, rows, col0)
                 (g_x,) = torch.autograd.grad((err * w).sum(), xf)
@@ -99,7 +100,7 @@ def test_the_compiled_photometric_kernel_is_the_definition_on_whole_images_share
                 assert torch.allclose(err.double(), ref, atol=2e-6), (targets, count, H, W, enabled)
                 assert torch.allclose(g_x.double(), g_ref, atol=2e-5 * g_ref.abs().max().item()), (H, W, enabled)
     finally:
-        photometric_kernel.set_enabled(True)
+        kernels.set_enabled(True)
 
 
 def test_smoothness_is_zero_for_constant_depth_and_edge_aware():

@@ -246,3 +246,31 @@ def test_the_composed_warp_grid_is_the_per_pixel_projection_and_its_gradient():
     grid32, valid32 = warp_grid(depth.detach().float(), K_t.float(), K_s.float(), T.detach(), hw, row0)
     assert grid32.dtype == torch.float32 and torch.equal(valid32.bool(), ref_valid)
     assert torch.allclose(grid32[inside], ref_grid.detach()[inside].float(), atol=1e-5)
+
+
+def test_the_columns_a_source_sees_are_the_per_pixel_validity_over_the_rows():
+    """seen_columns (the spatial term's overlap band; the compiled kernel in float32 on the CPU, the torch
+    code with it off) against the textbook chain's validity reduced over the rows, on a band of rows, with
+    neighbours turned far enough that some columns see nothing."""
+    from sesc_ros.method import kernels
+    from sesc_ros.method.geometry import seen_columns
+
+    g = torch.Generator().manual_seed(4)
+    B, H, W, row0 = 6, 7, 33, 3
+    K_t = torch.tensor([[20.0, 0.0, 16.0], [0.0, 20.0, 6.5], [0.0, 0.0, 1.0]], dtype=torch.float64).repeat(B, 1, 1)
+    K_s = K_t * torch.tensor([[1.2], [0.9], [1.0]], dtype=torch.float64)
+    T = torch.eye(4, dtype=torch.float64).repeat(B, 1, 1)
+    T[:, :3, :3] = euler_to_matrix((torch.rand(B, 3, generator=g, dtype=torch.float64) - 0.5) * 2.0)
+    T[:, :3, 3] = torch.randn(B, 3, generator=g, dtype=torch.float64) * 0.5
+    depth = 0.5 + 8 * torch.rand(B, 1, H, W, generator=g, dtype=torch.float64)
+    hw = (H + 6, W)
+    _, ref_valid, _ = _textbook_grid(depth, K_t, K_s, T, hw, row0)
+    want = ref_valid.any(2)[:, 0]
+    assert 0 < int(want.sum()) < want.numel() and not want.all(1).all()
+    try:
+        for enabled in (True, False):
+            kernels.set_enabled(enabled)
+            got = seen_columns(depth.float(), K_t.float(), K_s.float(), T, hw, row0)
+            assert got.shape == (B, W) and torch.equal(got, want), enabled
+    finally:
+        kernels.set_enabled(True)

@@ -12,6 +12,8 @@ import math
 import torch
 from torch import Tensor
 
+from .kernels import visibility as visibility_kernel
+
 GEODESIC_EPS = 1e-12  # clamp margin inside acos; keep the geodesic finite and differentiable
 
 
@@ -159,6 +161,16 @@ def source_visibility(depth_target: Tensor, K_target: Tensor, K_source: Tensor, 
     B, _, H, W = depth_target.shape
     q = _source_points(depth_target, K_target, K_source, T_source_target, source_hw, row0)
     return _lands_inside(q, eps).reshape(B, 1, H, W)
+
+
+def seen_columns(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
+                 source_hw: tuple[int, int], row0: int = 0, eps: float = 1e-6) -> Tensor:
+    """(B, W) bool: the target columns in which the source view sees a pixel (``source_visibility`` reduced
+    over the rows), through the compiled kernel on the CPU (kernels/visibility.c)."""
+    if visibility_kernel.applies(depth_target):
+        A, b = _to_source_grid(K_target, K_source, T_source_target, source_hw)
+        return visibility_kernel.seen_columns(depth_target, A, b, row0, eps)
+    return source_visibility(depth_target, K_target, K_source, T_source_target, source_hw, row0, eps).any(2)[:, 0]
 
 
 def warp_grid(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,

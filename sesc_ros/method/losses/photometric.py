@@ -3,7 +3,7 @@
 ``photometric_error`` runs as one autograd node with a hand-written backward (``_PhotometricError``):
 the SSIM's per-pixel arithmetic is a few dozen elementwise passes over the largest tensors of a
 step, and autograd's graph of it stores and replays each. ``ssim`` is the plain definition. On the CPU
-in float32 the same arithmetic runs as a compiled C kernel (``photometric_kernel``), which also reads a
+in float32 the same arithmetic runs as a compiled C kernel (``kernels/photometric.c``), which also reads a
 target shared by several predictions, or a band of its columns, in place instead of copying it per pair.
 """
 
@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from . import photometric_kernel
+from ..kernels import photometric as photometric_kernel
 
 C1, C2 = 0.01**2, 0.03**2
 
@@ -180,7 +180,7 @@ class _PhotometricError(torch.autograd.Function):
 
 
 class _CompiledPhotometricError(torch.autograd.Function):
-    """``_PhotometricError`` through the compiled CPU kernel (``photometric_kernel``): one pass per image
+    """``_PhotometricError`` through the compiled CPU kernel (``kernels/photometric.c``): one pass per image
     forward, two backward, in place of two dozen passes over the whole batch, each prediction read
     against its target's rows in place (``offsets``); the same arithmetic."""
 

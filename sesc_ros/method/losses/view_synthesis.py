@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from ..geometry import source_visibility, warp
+from ..geometry import seen_columns, warp
 from .photometric import TargetStats, photometric_error, target_stats
 
 INVALID = 1e3  # loss assigned to pixels that fall outside a source view before the minimum
@@ -48,7 +48,7 @@ def overlap_columns(depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor,
     it cannot see never enter the loss: warping and comparing only the band is the same loss."""
     with torch.no_grad():
         W = depth.shape[-1]
-        seen = source_visibility(depth, K_t, K_s, transforms, source_hw, row0).any(2)[:, 0]  # (rows, W)
+        seen = seen_columns(depth, K_t, K_s, transforms, source_hw, row0)  # (rows, W)
         hit = seen.any(1)
         first = torch.where(hit, seen.to(torch.uint8).argmax(1), 0)  # argmax: the first maximum
         last = torch.where(hit, W - 1 - seen.flip(1).to(torch.uint8).argmax(1), 0)

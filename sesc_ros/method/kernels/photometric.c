@@ -1,5 +1,6 @@
 /* The photometric error 0.85 (1 - SSIM) / 2 + 0.15 |x - y| and its gradient with respect to x, fused
- * (photometric_kernel.py builds and loads this file; photometric.py has the definition and the torch path).
+ * (kernels/__init__.py builds it, kernels/photometric.py calls it; losses/photometric.py has the
+ * definition and the torch code).
  *
  * Why: in torch the SSIM is two dozen elementwise passes over the step's largest tensors (a polish step's
  * spatial batch is 144 x 9 x 83 x 80 floats, 34 MB a pass), and on a CPU those passes are memory-bound.
@@ -12,10 +13,10 @@
  * columns) in place instead of a copy per pair. The arithmetic follows the torch path's order (separable
  * window sums: rows, then columns); float rounding may still differ. */
 #include <math.h>
-#include <pthread.h>
 #include <stdint.h>
-#include <stdlib.h>
 #include <string.h>
+
+#include "parallel.h"
 
 #define SSIM_C1 (0.01f * 0.01f)
 #define SSIM_C2 (0.03f * 0.03f)
@@ -26,8 +27,6 @@ typedef struct {
     int64_t y_plane, y_row;
     float *out;
     int64_t B, C, H, W;
-    int64_t next;  /* the next image to take (atomic) */
-    int failed;
 } job_t;
 
 static inline int64_t reflect(int64_t i, int64_t n) { return i < 0 ? -i : (i >= n ? 2 * n - 2 - i : i); }
@@ -178,60 +177,24 @@ static void backward_image(const job_t *job, int64_t b, float *scratch) {
     }
 }
 
-typedef struct {
-    job_t *job;
-    int backward;
-} worker_arg_t;
-
-static void *worker(void *arg) {
-    worker_arg_t *w = (worker_arg_t *)arg;
-    job_t *job = w->job;
-    const int64_t H = job->H, W = job->W;
-    size_t n = w->backward ? (size_t)(3 * H * W + 12 * W) : (size_t)(8 * W);
-    float *scratch = (float *)malloc(sizeof(float) * n);
-    if (!scratch) {
-        __atomic_store_n(&job->failed, 1, __ATOMIC_RELAXED);
-        return NULL;
-    }
-    for (;;) {
-        int64_t b = __atomic_fetch_add(&job->next, 1, __ATOMIC_RELAXED);
-        if (b >= job->B) break;
-        if (w->backward) backward_image(job, b, scratch);
-        else forward_image(job, b, scratch);
-    }
-    free(scratch);
-    return NULL;
-}
-
-static int run(job_t *job, int backward, int threads) {
-    if (job->H < 2 || job->W < 2) return 1;
-    if (threads < 1) threads = 1;
-    if (threads > job->B) threads = (int)job->B;
-    worker_arg_t arg = {job, backward};
-    pthread_t ids[threads > 1 ? threads - 1 : 1];
-    int started = 0;
-    for (int t = 0; t < threads - 1; t++) {
-        if (pthread_create(&ids[t], NULL, worker, &arg) != 0) break;
-        started++;
-    }
-    worker(&arg);  /* the calling thread works too */
-    for (int t = 0; t < started; t++) pthread_join(ids[t], NULL);
-    return job->failed;
-}
+static void forward_item(const void *job, int64_t b, float *scratch) { forward_image((const job_t *)job, b, scratch); }
+static void backward_item(const void *job, int64_t b, float *scratch) { backward_image((const job_t *)job, b, scratch); }
 
 /* err (B, 1, H, W) of prediction x against the target y with its window means mu_y, yy (the layout above).
  * Returns 0 on success. */
 int sesc_photometric_forward(const float *x, const float *y, const float *mu_y, const float *yy, const int64_t *y_off,
                              int64_t y_plane, int64_t y_row, float *err, int64_t B, int64_t C, int64_t H, int64_t W,
                              int threads) {
-    job_t job = {x, y, mu_y, yy, NULL, y_off, y_plane, y_row, err, B, C, H, W, 0, 0};
-    return run(&job, 0, threads);
+    job_t job = {x, y, mu_y, yy, NULL, y_off, y_plane, y_row, err, B, C, H, W};
+    if (H < 2 || W < 2) return 1;
+    return parallel_for(forward_item, &job, B, (size_t)(8 * W), threads);
 }
 
 /* grad_x (B, C, H, W) of sum(g * err). Returns 0 on success. */
 int sesc_photometric_backward(const float *x, const float *y, const float *mu_y, const float *yy,
                               const int64_t *y_off, int64_t y_plane, int64_t y_row, const float *g, float *grad_x,
                               int64_t B, int64_t C, int64_t H, int64_t W, int threads) {
-    job_t job = {x, y, mu_y, yy, g, y_off, y_plane, y_row, grad_x, B, C, H, W, 0, 0};
-    return run(&job, 1, threads);
+    job_t job = {x, y, mu_y, yy, g, y_off, y_plane, y_row, grad_x, B, C, H, W};
+    if (H < 2 || W < 2) return 1;
+    return parallel_for(backward_item, &job, B, (size_t)(3 * H * W + 12 * W), threads);
 }
