@@ -253,7 +253,7 @@ def test_the_columns_a_source_sees_are_the_per_pixel_validity_over_the_rows():
     code with it off) against the textbook chain's validity reduced over the rows, on a band of rows, with
     neighbours turned far enough that some columns see nothing."""
     from sesc_ros.method import kernels
-    from sesc_ros.method.geometry import seen_columns
+    from sesc_ros.method.losses.view_synthesis import seen_columns
 
     g = torch.Generator().manual_seed(4)
     B, H, W, row0 = 6, 7, 33, 3

@@ -12,8 +12,6 @@ import math
 import torch
 from torch import Tensor
 
-from .kernels import visibility as visibility_kernel
-
 GEODESIC_EPS = 1e-12  # clamp margin inside acos; keep the geodesic finite and differentiable
 
 
@@ -126,7 +124,7 @@ def pixel_grid(height: int, width: int, dtype: torch.dtype = torch.float32,
     return torch.stack([u.reshape(-1), v.reshape(-1), torch.ones(height * width, dtype=dtype, device=device)])
 
 
-def _to_source_grid(K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
+def to_source_grid(K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
                     source_hw: tuple[int, int]) -> tuple[Tensor, Tensor]:
     """(B, 3, 3) ``A`` and (B, 3, 1) ``b`` such that a target pixel (u, v, 1) at depth d lands at
     ``q = d (A (u, v, 1)) + b`` with ``q[:2] / q[2]`` its ``grid_sample`` coordinates in the source
@@ -141,9 +139,9 @@ def _to_source_grid(K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
 
 def _source_points(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
                    source_hw: tuple[int, int], row0: int) -> Tensor:
-    """(B, 3, H*W) ``q`` of :func:`_to_source_grid` for every target pixel (rows from ``row0``)."""
+    """(B, 3, H*W) ``q`` of :func:`to_source_grid` for every target pixel (rows from ``row0``)."""
     B, _, H, W = depth_target.shape
-    A, b = _to_source_grid(K_target, K_source, T_source_target, source_hw)
+    A, b = to_source_grid(K_target, K_source, T_source_target, source_hw)
     pix = pixel_grid(H, W, depth_target.dtype, depth_target.device, row0)
     return (A.to(depth_target.dtype) @ pix) * depth_target.reshape(B, 1, H * W) + b.to(depth_target.dtype)
 
@@ -161,16 +159,6 @@ def source_visibility(depth_target: Tensor, K_target: Tensor, K_source: Tensor, 
     B, _, H, W = depth_target.shape
     q = _source_points(depth_target, K_target, K_source, T_source_target, source_hw, row0)
     return _lands_inside(q, eps).reshape(B, 1, H, W)
-
-
-def seen_columns(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
-                 source_hw: tuple[int, int], row0: int = 0, eps: float = 1e-6) -> Tensor:
-    """(B, W) bool: the target columns in which the source view sees a pixel (``source_visibility`` reduced
-    over the rows), through the compiled kernel on the CPU (kernels/visibility.c)."""
-    if visibility_kernel.applies(depth_target):
-        A, b = _to_source_grid(K_target, K_source, T_source_target, source_hw)
-        return visibility_kernel.seen_columns(depth_target, A, b, row0, eps)
-    return source_visibility(depth_target, K_target, K_source, T_source_target, source_hw, row0, eps).any(2)[:, 0]
 
 
 def warp_grid(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,

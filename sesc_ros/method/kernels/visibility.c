@@ -2,7 +2,7 @@
  * losses/view_synthesis.py overlap_columns; geometry.py source_visibility is the torch code).
  *
  * A target pixel (u, v) at depth d lands at q = d (A (u, v, 1)) + b in the source (geometry.py
- * _to_source_grid: grid_sample's normalised coordinates times the source depth q_z); the source sees it
+ * to_source_grid: grid_sample's normalised coordinates times the source depth q_z); the source sees it
  * when q_z > eps, |q_x| <= q_z and |q_y| <= q_z. seen[r, u] is 1 when it sees a pixel of column u in any row.
  * In torch that is a dozen passes over a (rows, 3, H W) tensor to reduce it to (rows, W) flags; here
  * each pixel's three coordinates live in registers.

@@ -11,7 +11,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from ..geometry import seen_columns, warp
+from ..geometry import source_visibility, to_source_grid, warp
+from ..kernels import visibility as visibility_kernel
 from .photometric import TargetStats, photometric_error, target_stats
 
 INVALID = 1e3  # loss assigned to pixels that fall outside a source view before the minimum
@@ -38,6 +39,16 @@ def _warp_masked(src: Tensor, depth: Tensor, K_t: Tensor, K_s: Tensor, T: Tensor
         seen = warped[:, -1:].detach()
         valid = valid * (z[0].detach() <= seen * (1.0 + occlusion_margin)).to(valid.dtype)
     return warped[:, :c], valid
+
+
+def seen_columns(depth_target: Tensor, K_target: Tensor, K_source: Tensor, T_source_target: Tensor,
+                 source_hw: tuple[int, int], row0: int = 0, eps: float = 1e-6) -> Tensor:
+    """(B, W) bool: the target columns in which the source view sees a pixel (``source_visibility`` reduced
+    over the rows), through the compiled kernel on the CPU (kernels/visibility.c)."""
+    if visibility_kernel.applies(depth_target):
+        A, b = to_source_grid(K_target, K_source, T_source_target, source_hw)
+        return visibility_kernel.seen_columns(depth_target, A, b, row0, eps)
+    return source_visibility(depth_target, K_target, K_source, T_source_target, source_hw, row0, eps).any(2)[:, 0]
 
 
 def overlap_columns(depth: Tensor, K_t: Tensor, K_s: Tensor, transforms: Tensor, source_hw: tuple[int, int],
