@@ -53,6 +53,12 @@ class Stage:
 # Stages 3 / 4 / polish at 1200 / 300 / 400 steps (session 11, docs/benchmarks.md "The polish as the
 # default"): against 1200 / 900 / - on two held-out ddad6 drives 0.063 / 0.066 m -> 0.042 / 0.043 m
 # in 320 s less training, on three stereo drives 4.8 -> 4.3 mm mean (one drive worse: 3.9 -> 9.5 mm).
+# Stage 4 at 600 since session 34 (docs/benchmarks.md "Session 34"): with the bottom rows in the spatial
+# term (crop_bottom 0) its networks go on turning the cameras right after 300 steps; from the same states
+# after stage 3, then the polish: ddad6 seed 7 0.0144 m / 0.214 deg -> 0.0168 / 0.155 (900: 0.0113 /
+# 0.138), seed 13 0.0250 / 0.215 -> 0.0227 / 0.185, stereo seed 8 0.0025 / 0.045 -> 0.0059 / 0.009.
+# The compiled kernels paid for it (ddad6: 67 s more wall a default run).
+STEPS_END_TO_END = 600
 # Early stop: a stage that trains the extrinsics ends before its cap once no camera moved more than
 # tol_deg / tol_m over the last train.window steps (after min_steps); docs/benchmarks.md has the curve.
 TOL_ROTATION_DEG = 0.001  # stage 2: full-batch and noise-free, so a small change means a stationary point
@@ -102,7 +108,7 @@ STAGES: tuple[Stage, ...] = (
           StageConfig('extrinsics', steps=1200, lr_nets=2e-4, lr_extrinsics=1e-3, min_steps=MIN_STEPS_PHOTOMETRIC,
                       tol_deg=TOL_DEG, tol_m=TOL_M)),
     Stage('end_to_end', True, True, True, frozenset({'temporal', 'spatial', 'smooth', 'pose_consistency'}),
-          'adam', StageConfig('end_to_end', steps=300, lr_nets=LR_NETS_END_TO_END, lr_extrinsics=1e-4,
+          'adam', StageConfig('end_to_end', steps=STEPS_END_TO_END, lr_nets=LR_NETS_END_TO_END, lr_extrinsics=1e-4,
                               min_steps=MIN_STEPS_PHOTOMETRIC, tol_deg=TOL_DEG_END_TO_END, tol_m=TOL_M_END_TO_END,
                               temporal_scales=TEMPORAL_SCALES_END_TO_END)),
     # Not in the paper: the extrinsics alone against the frozen networks' spatial term, 4 samples a
