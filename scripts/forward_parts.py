@@ -18,9 +18,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable
 
-from sesc_ros.bench.step import single_stage_trainer
-from sesc_ros.calibrate import ingest_bag
-from sesc_ros.config import load_config
+from sesc_ros.bench.step import warm_stage_trainer
 from sesc_ros.method.curriculum import STAGE_NAMES
 
 PARTS = (
@@ -63,11 +61,7 @@ def main() -> None:
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
     ap.add_argument('--part', action='append', default=[], metavar='MODULE:FUNCTION')
     args = ap.parse_args()
-    cfg = load_config(args.config, args.set)
-    trainer = single_stage_trainer(ingest_bag(args.bag, cfg, progress=False), args.stage, args.warm + args.steps + 2)
-    trainer.fill_caches()
-    for _ in range(args.warm):
-        trainer.step()
+    trainer = warm_stage_trainer(args.bag, args.config, args.set, args.stage, args.warm, args.steps)
     totals: dict[str, float] = defaultdict(float)
     for spec in (*PARTS, *args.part):
         _wrap(spec, totals)

@@ -16,9 +16,7 @@ import argparse
 
 from torch.profiler import ProfilerActivity, profile
 
-from sesc_ros.bench.step import single_stage_trainer
-from sesc_ros.calibrate import ingest_bag
-from sesc_ros.config import load_config
+from sesc_ros.bench.step import warm_stage_trainer
 from sesc_ros.method.curriculum import STAGE_NAMES
 
 
@@ -32,11 +30,7 @@ def main() -> None:
     ap.add_argument('--rows', type=int, default=45)
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
     args = ap.parse_args()
-    cfg = load_config(args.config, args.set)
-    trainer = single_stage_trainer(ingest_bag(args.bag, cfg, progress=False), args.stage, args.warm + args.steps + 2)
-    trainer.fill_caches()
-    for _ in range(args.warm):
-        trainer.step()
+    trainer = warm_stage_trainer(args.bag, args.config, args.set, args.stage, args.warm, args.steps)
     with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
         for _ in range(args.steps):
             trainer.step()

@@ -60,6 +60,19 @@ def single_stage_trainer(ing: IngestedBag, stage: str, steps: int, **settings) -
     return trainer
 
 
+def warm_stage_trainer(bag: str, config: str, overrides: list[str], stage: str, warm: int, steps: int) -> Trainer:
+    """``single_stage_trainer`` of a bag for ``warm`` + ``steps`` steps with its per-sample caches filled and
+    ``warm`` steps run: the steady state of a long stage, which the scripts under scripts/ measure."""
+    from ..config import load_config
+
+    trainer = single_stage_trainer(ingest_bag(bag, load_config(config, overrides), progress=False), stage,
+                                   warm + steps + 2)
+    trainer.fill_caches()
+    for _ in range(warm):
+        trainer.step()
+    return trainer
+
+
 def alternated_step_times(trainers: dict[str, Trainer], rounds: int, steps: int) -> dict[str, list[float]]:
     """Seconds per step of each trainer, its caches filled and 5 steps warmed first, the trainers taking
     turns ``steps`` steps at a time for ``rounds`` rounds, so that a shared machine's drift falls on
