@@ -21,6 +21,8 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from torch import Tensor
+
 HERE = Path(__file__).parent
 # -march=native: built on the machine that runs it (the cache key names the CPU); no FMA contraction,
 # so the arithmetic rounds as torch's separate passes do
@@ -106,5 +108,12 @@ def build_all() -> list[Path]:
     return [build(p.stem) for p in sorted(HERE.glob('*.c'))]
 
 
-def float_pointer(data_ptr: int, kind: type = ctypes.c_float) -> ctypes._Pointer:
-    return ctypes.cast(data_ptr, ctypes.POINTER(kind))
+def pointer(t: Tensor, kind: type = ctypes.c_float) -> ctypes._Pointer:
+    """A contiguous tensor's data as a C pointer to ``kind`` (float by default)."""
+    return ctypes.cast(t.data_ptr(), ctypes.POINTER(kind))
+
+
+def check(rc: int, name: str) -> None:
+    """A kernel's return code: 0 is success, anything else its scratch could not be allocated."""
+    if rc:
+        raise MemoryError(f'the {name} kernel could not allocate its scratch')

@@ -9,7 +9,7 @@ import ctypes
 import torch
 from torch import Tensor
 
-from . import float_pointer
+from . import check, pointer
 from . import library as _library
 
 
@@ -33,10 +33,6 @@ def applies(*tensors: Tensor) -> bool:
             and library() is not None)
 
 
-def _ptr(t: Tensor, kind: type = ctypes.c_float) -> ctypes._Pointer:
-    return float_pointer(t.data_ptr(), kind)
-
-
 def target_offsets(target: Tensor, rows: Tensor | None, col0: Tensor | None, count: int) -> Tensor:
     """(count,) int64: where image b's target starts in ``target`` (T, C, H, W): row ``rows[b]`` (default b),
     column ``col0[b]`` (default 0)."""
@@ -50,10 +46,9 @@ def _call(fn: ctypes._CFuncPtr, x: Tensor, targets: tuple[Tensor, Tensor, Tensor
           *outputs: Tensor) -> None:
     y, mu_y, yy = targets
     B, C, H, W = x.shape
-    rc = fn(_ptr(x), _ptr(y), _ptr(mu_y), _ptr(yy), _ptr(offsets, ctypes.c_int64), y.shape[2] * y.shape[3],
-            y.shape[3], *(_ptr(t) for t in outputs), B, C, H, W, torch.get_num_threads())
-    if rc:
-        raise MemoryError('the photometric kernel could not allocate its scratch')
+    check(fn(pointer(x), pointer(y), pointer(mu_y), pointer(yy), pointer(offsets, ctypes.c_int64),
+             y.shape[2] * y.shape[3], y.shape[3], *(pointer(t) for t in outputs), B, C, H, W, torch.get_num_threads()),
+          'photometric')
 
 
 def forward(x: Tensor, targets: tuple[Tensor, Tensor, Tensor], offsets: Tensor) -> Tensor:

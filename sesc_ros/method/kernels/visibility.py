@@ -7,7 +7,7 @@ import ctypes
 import torch
 from torch import Tensor
 
-from . import float_pointer
+from . import check, pointer
 from . import library as _library
 
 
@@ -35,9 +35,6 @@ def seen_columns(depth: Tensor, A: Tensor, b: Tensor, row0: int, eps: float) -> 
     A = A.detach().to(torch.float32).contiguous()
     b = b.detach().to(torch.float32).contiguous()
     seen = torch.empty(R, W, dtype=torch.uint8)
-    rc = library().sesc_seen_columns(float_pointer(d.data_ptr()), float_pointer(A.data_ptr()),
-                                     float_pointer(b.data_ptr()), R, H, W, row0, eps,
-                                     float_pointer(seen.data_ptr(), ctypes.c_uint8), torch.get_num_threads())
-    if rc:
-        raise MemoryError('the visibility kernel could not allocate its scratch')
+    check(library().sesc_seen_columns(pointer(d), pointer(A), pointer(b), R, H, W, row0, eps,
+                                      pointer(seen, ctypes.c_uint8), torch.get_num_threads()), 'visibility')
     return seen.bool()
