@@ -10,7 +10,8 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={PACKAGE: ['py.typed', 'method/kernels/*.c', 'method/kernels/*.h']},  # the kernels' sources, built on first use
+    # the compiled kernels' sources: built on first use
+    package_data={PACKAGE: ['py.typed', 'method/kernels/*.c', 'method/kernels/*.h']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),

@@ -46,13 +46,22 @@ def _simulate(args: argparse.Namespace) -> int:
     from .sim.rigs import RigError
     from .sim.simulate import SimConfig, simulate
 
+    offsets: dict[str, float] = {}
+    for item in args.stamp_offset_ms:
+        name, _, ms = item.partition('=')
+        try:
+            offsets[name] = float(ms)
+        except ValueError:
+            print(f'sesc simulate: error: --stamp-offset-ms {item!r}: expected CAMERA=MS', file=sys.stderr)
+            return 2
     cfg = SimConfig(rig=args.preset, width=args.width, height=args.height, seconds=args.seconds,
                     rate_hz=args.rate, trajectory=args.trajectory, seed=args.seed,
                     compressed=not args.raw, prior_noise_deg=args.prior_noise_deg,
                     prior_noise_m=args.prior_noise_m, focal_error=args.focal_error,
                     depth=args.depth, workers=args.workers,
                     noise_std=args.noise, stamp_jitter_ms=args.jitter_ms, speed_noise_std=args.speed_noise,
-                    speed_bias=args.speed_bias, parked_cars=not args.no_parked_cars, storage=args.storage)
+                    speed_bias=args.speed_bias, parked_cars=not args.no_parked_cars, storage=args.storage,
+                    stamp_offset_ms=offsets)
     try:
         out = simulate(cfg, Path(args.out), progress=not args.quiet, overwrite=args.overwrite)
     except (RigError, ValueError, FileExistsError) as exc:
@@ -214,6 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
                           '(the true K stays in ground_truth.yaml)')
     sim.add_argument('--noise', type=float, default=0.008, help='pixel noise std (fraction of full scale)')
     sim.add_argument('--jitter-ms', type=float, default=1.0, help='capture time jitter between cameras')
+    sim.add_argument('--stamp-offset-ms', action='append', default=[], metavar='CAMERA=MS',
+                     help='that camera captures (and stamps) every frame MS later than the rig\'s nominal '
+                          'instant: cameras triggered one after another (repeatable)')
     sim.add_argument('--speed-noise', type=float, default=0.02, help='odometry speed noise std (m/s)')
     sim.add_argument('--speed-bias', type=float, default=0.0, help='odometry speed bias (m/s)')
     sim.add_argument('--no-parked-cars', action='store_true')

@@ -118,6 +118,10 @@ class TrainConfig:
     spatial_occlusion: float = 0.0         # >0: the spatial term leaves out pixels that a same-time
                                            # neighbour sees occluded (its own depth nearer by more than
                                            # this share of the pixel's); 0: off
+    capture_times: bool = True             # the spatial term places each image at its own header stamp: a
+                                           # neighbour captured milliseconds later has moved on by that part
+                                           # of its ego-motion (method/capture_times.py); false: every image
+                                           # of a rig frame at the reference's instant (the paper's)
     smooth_weight: float = 1e-3
     pose_rot_weight: float = 1.0
     pose_trans_weight: float = 1.0

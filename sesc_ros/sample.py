@@ -25,10 +25,12 @@ class Sample:
     motion: np.ndarray | None = None  # (N, 2, 4) the vehicle's motion over each camera's two intervals:
     #                                   signed metres along the odometry frame's x, then the turn vector
     #                                   (rad); the distance at another lever arm (method/lever_arms.py)
+    stamps: np.ndarray | None = None  # (N, 3) int64 ns, each camera's header stamps at t-1, t, t+1 (its
+    #                                   capture times: a rig frame's images need not share one instant)
 
     @property
     def nbytes(self) -> int:
-        extra = sum(a.nbytes for a in (self.turn, self.hires, self.motion) if a is not None)
+        extra = sum(a.nbytes for a in (self.turn, self.hires, self.motion, self.stamps) if a is not None)
         return int(self.images.nbytes + self.K.nbytes + self.dist.nbytes + extra)
 
 
@@ -44,6 +46,8 @@ class Batch:
     has_turn: Tensor | None = None  # (B,) bool: the sample's odometry gives angular rates
     hires: Tensor | None = None     # (B, N, 3, 3, f H, f W) float in [0, 1]: the frames at a higher resolution
     motion: Tensor | None = None    # (B, N, 2, 4) the vehicle's motion (Sample.motion); None unless every sample has it
+    times: Tensor | None = None     # (B, N, 3) each camera's capture stamps at t-1, t, t+1 in seconds from the
+    #                                 reference's at t (Sample.stamps); None unless every sample has them
 
     @property
     def size(self) -> tuple[int, int]:
@@ -77,4 +81,8 @@ def collate(samples: list[Sample], device: torch.device, with_hires: bool = Fals
         hires = _frames([s.hires for s in samples], device)
     if all(s.motion is not None for s in samples):
         motion = torch.from_numpy(np.stack([s.motion for s in samples])).float().to(device)
-    return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn, hires, motion)
+    times = None
+    if all(s.stamps is not None for s in samples):  # int64 differences first: ns since 1970 overflow float32
+        rel = np.stack([s.stamps - np.int64(s.stamp_ns) for s in samples])
+        times = torch.from_numpy(rel.astype(np.float64) * 1e-9).float().to(device)
+    return Batch(imgs, K, dist, speed, yaw, seq, turn, has_turn, hires, motion, times)

@@ -75,3 +75,31 @@ def test_depth_median_ratios_are_per_camera_and_skip_the_pixels_without_a_true_d
     pred = true * scale
     pred[..., :3, :] = 0.5  # whatever the net says about the sky must not count
     assert torch.allclose(depth_median_ratios(pred, true), scale.flatten(), atol=1e-6)
+
+
+@pytest.fixture(scope='module')
+def late_drive(tmp_path_factory):
+    """The same drive with the right camera capturing (and stamping) every frame 5 ms after the left."""
+    cfg = SimConfig(rig='stereo', width=192, height=64, seconds=2.0, seed=3, workers=1, depth=True,
+                    stamp_jitter_ms=0.0, stamp_offset_ms={'right': 5.0})
+    return simulate(cfg, tmp_path_factory.mktemp('late') / 'drive', progress=False)
+
+
+def test_a_camera_captured_later_is_placed_at_its_own_stamp(late_drive):
+    """5 ms at about 10 m/s is 5 cm along the direction of travel: at the reference's instant alone
+    (train.capture_times false) every spatial term puts the late camera that far ahead; with each
+    image at its own stamp the minimum is back at the true position."""
+    import numpy as np
+
+    speed = np.loadtxt(late_drive / 'trajectory.csv', delimiter=',', skiprows=1)[:, 4].mean()
+    keys = ('true rotations; spatial (t); true depth, true motion',
+            'true rotations; spatial + spatio-temporal; true depth, true motion')
+    for on in (True, False):
+        cfg = config_from_dict({'model': {'height': 64, 'width': 192}, 'train': {'capture_times': on}})
+        right = bench_alongtrack(str(late_drive), cfg, every=2)['cameras']['right']
+        for key in keys:
+            shift = right[key]['min_shift_m']
+            if on:
+                assert abs(shift) < 0.01, (key, shift)
+            else:
+                assert shift == pytest.approx(speed * 0.005, rel=0.3), (key, shift, speed)

@@ -125,13 +125,14 @@ def _loss(model, batch, depth, motion, K, masks, E, frames) -> float:
     """The spatial term of ``frames`` over all samples, in chunks (the mean of the chunks' terms)."""
     B, N = batch.size
     total, chunks = 0.0, 0
-    imgs = batch.images
+    imgs, times = batch.images, model._capture_times(batch)
     with torch.no_grad():
         for a in range(0, B, CHUNK):
             b = min(a + CHUNK, B)
             d = depth.reshape(B, N, *depth.shape[1:])[a:b].flatten(0, 1)
             m = masks[:, a:b] if masks is not None else None
             out = Forward([d], motion[a:b].float())
-            total += float(model._spatial(imgs[a:b], out, K[a:b], m, E, frames)) * (b - a)
+            t = times[a:b] if times is not None else None
+            total += float(model._spatial(imgs[a:b], out, K[a:b], m, E, frames, None, t)) * (b - a)
             chunks += b - a
     return total / chunks

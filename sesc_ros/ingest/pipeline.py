@@ -360,4 +360,5 @@ class IngestPipeline:
         if cur.hires is not None:
             hires = _triplet(prev.hires, cur.hires, nxt.hires)
         self.stats.samples += 1
-        self.sink(Sample(images, K, dist, t0, v, w, turn=turn, hires=hires, motion=motion))
+        stamps = np.stack([prev.stamps, cur.stamps, nxt.stamps], 1).astype(np.int64)
+        self.sink(Sample(images, K, dist, t0, v, w, turn=turn, hires=hires, motion=motion, stamps=stamps))

@@ -13,6 +13,7 @@ from torch.profiler import record_function
 
 from ..config import Config, ConfigError, resolve_data_path
 from ..sample import Batch
+from .capture_times import capture_motion
 from .errors import MethodError
 from .geometry import invert_transform, pose_vector_to_transform
 from .lever_arms import lever_distances
@@ -226,9 +227,12 @@ class SescModel(nn.Module):
         return err.reshape(2, B, N, 1, H, W).permute(1, 2, 0, 3, 4, 5)
 
     def _spatial(self, imgs: Tensor, out: Forward, K: Tensor, masks: Tensor | None, E: Tensor,
-                 frames: tuple[int, ...] = (0, -1, 1), targets: frozenset[int] | None = None) -> Tensor:
+                 frames: tuple[int, ...] = (0, -1, 1), targets: frozenset[int] | None = None,
+                 times: Tensor | None = None) -> Tensor:
         """Spatial / spatio-temporal term: every camera (of ``targets``, default all) against its
-        neighbours at t-1, t, t+1 (of ``frames``: 0 alone is the purely spatial term), one batch."""
+        neighbours at t-1, t, t+1 (of ``frames``: 0 alone is the purely spatial term), one batch.
+        ``times`` (B, N, 3): each image's capture stamp; with the pose net's motion, each source is
+        placed at its own stamp (capture_times.py), else every image of frame t at one instant."""
         tc = self.cfg.train
         B, N, _, _, H, W = imgs.shape
         neighbors = [ns if targets is None or c in targets else [] for c, ns in enumerate(self.neighbors)]
@@ -244,6 +248,8 @@ class SescModel(nn.Module):
         slots = torch.tensor([rank[c] * n_slots + 3 * neighbors[c].index(n) + when[k] for c, n, k in pairs],
                              device=dev)
         E_st = (E[..., n_idx, :, :] @ invert_transform(E[..., c_idx, :, :])).float()  # (P | B P, 4, 4)
+        if times is not None and out.poses is not None:  # the source at its own capture instant, not the target's
+            E_st = capture_motion(out.poses, times, c_idx, n_idx) @ E_st                # (B, P, 4, 4)
         if frames == (0,):  # same-time pairs only: the rig's transforms alone, no ego-motion
             T = E_st.expand(B, *E_st.shape[-3:]) if E_st.dim() == 3 else E_st
         else:
@@ -292,7 +298,11 @@ class SescModel(nn.Module):
         masks_h = None if masks is None else F.interpolate(masks.flatten(0, 1), (H, W), mode='nearest').reshape(
             *masks.shape[:2], 1, H, W)
         return self._spatial(batch.hires, Forward([depth], out.poses), _scale_K(K, 1.0 / f), masks_h, E, frames,
-                             targets)
+                             targets, self._capture_times(batch))
+
+    def _capture_times(self, batch: Batch) -> Tensor | None:
+        """The batch's capture stamps where train.capture_times places each image at its own."""
+        return batch.times if self.cfg.train.capture_times else None
 
     def losses(self, batch: Batch, out: Forward, terms: frozenset[str], temporal_scales: int = 0,
                spatial_frames: int = 0, resolution: int = 1, extrinsics: Tensor | None = None,
@@ -338,7 +348,8 @@ class SescModel(nn.Module):
                 if resolution > 1:
                     spatial = self._spatial_hires(batch, out, K, masks, E, resolution, frames, spatial_targets)
                 else:
-                    spatial = self._spatial(imgs, out, K, masks, E, frames, spatial_targets)
+                    spatial = self._spatial(imgs, out, K, masks, E, frames, spatial_targets,
+                                            self._capture_times(batch))
         smooth = imgs.new_zeros(())
         for s, d in enumerate(out.depth):
             if 'smooth' in terms:

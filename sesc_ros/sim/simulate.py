@@ -6,7 +6,7 @@ import math
 import os
 import shutil
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +40,8 @@ class SimConfig:
     gain_spread: float = 0.12       # per-camera exposure/gain in [1-x, 1+x]
     noise_std: float = 0.008        # pixel noise (fraction of full scale)
     stamp_jitter_ms: float = 1.0    # per-frame capture time offsets between cameras
+    stamp_offset_ms: dict[str, float] = field(default_factory=dict)  # camera -> a constant capture delay
+                                    # (cameras triggered one after another; stamped at capture)
     speed_noise_std: float = 0.02   # m/s
     speed_bias: float = 0.0         # m/s
     prior_noise_deg: float = 0.0    # perturbation of the /tf_static nominal rig
@@ -112,7 +114,11 @@ def simulate(cfg: SimConfig, out: Path, progress: bool = True, overwrite: bool =
     n_frames = int(math.floor(cfg.seconds * cfg.rate_hz)) + 1
     frame_t = 0.2 + np.arange(n_frames) / cfg.rate_hz
     jitter = rng.uniform(-1, 1, (n_frames, len(rig.cameras))) * cfg.stamp_jitter_ms * 1e-3
-    cam_times = frame_t[:, None] + jitter
+    unknown = set(cfg.stamp_offset_ms) - {c.name for c in rig.cameras}
+    if unknown:
+        raise ValueError(f'stamp_offset_ms: no camera {", ".join(sorted(unknown))} in rig {rig.name}')
+    delay = np.array([cfg.stamp_offset_ms.get(c.name, 0.0) for c in rig.cameras]) * 1e-3
+    cam_times = frame_t[:, None] + jitter + delay[None]
     gains = 1.0 + rng.uniform(-cfg.gain_spread, cfg.gain_spread, len(rig.cameras))
     traj = make_trajectory(cfg.trajectory, cfg.seconds + 1.0, cfg.seed)
 
