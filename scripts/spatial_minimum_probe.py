@@ -30,12 +30,45 @@ import torch
 
 from sesc_ros.bench.scale import depth_median_ratios, simulated_truth
 from sesc_ros.config import load_config
+from sesc_ros.method.geometry import axis_angle_to_matrix, matrix_to_axis_angle
 from sesc_ros.method.losses import view_synthesis
 from sesc_ros.method.model import Forward
 from sesc_ros.method.photometric_uncertainty import CHUNK, FrozenObjective, curvature, line_search
 
-VARIANT_NAMES = {'tt': 'true depth, true motion', 'nt': 'net depth, true motion',
-                 'tn': 'true depth, net motion', 'nn': 'net depth, net motion'}
+DEPTH_NAMES = {'t': 'true depth', 'n': 'net depth'}
+# the ego-motion in the spatio-temporal pairs: the simulator's, the pose net's, or one part of each
+MOTION_NAMES = {'t': 'true motion', 'n': 'net motion', 'r': 'net rotation, true translation',
+                'x': 'true rotation, net translation', 'l': 'net motion at the true translation length',
+                'a': 'net motion turning about the true axis', 'g': 'net motion turning by the true angle',
+                'm': "net motion turning about each camera's mean net axis"}
+
+
+def _variant_name(key: str) -> str:
+    return f'{DEPTH_NAMES[key[0]]}, {MOTION_NAMES[key[1]]}'
+
+
+def _hybrid_motions(true: torch.Tensor, net: torch.Tensor) -> dict[str, torch.Tensor]:
+    """(B, N, 2, 4, 4) motions by MOTION_NAMES key."""
+    net = net.to(true)
+    rot, trans = net.clone(), net.clone()
+    rot[..., :3, 3] = true[..., :3, 3]
+    trans[..., :3, :3] = true[..., :3, :3]
+    length = net.clone()
+    t = net[..., :3, 3]
+    true_length = true[..., :3, 3].norm(dim=-1, keepdim=True)
+    length[..., :3, 3] = t * (true_length / t.norm(dim=-1, keepdim=True).clamp_min(1e-9))
+    w_net, w_true = matrix_to_axis_angle(net[..., :3, :3]), matrix_to_axis_angle(true[..., :3, :3])
+    angle_net, angle_true = w_net.norm(dim=-1, keepdim=True), w_true.norm(dim=-1, keepdim=True)
+    axis, angle = net.clone(), net.clone()
+    axis[..., :3, :3] = axis_angle_to_matrix(w_true / angle_true.clamp_min(1e-12) * angle_net)
+    angle[..., :3, :3] = axis_angle_to_matrix(w_net / angle_net.clamp_min(1e-12) * angle_true)
+    # one axis per camera for the whole drive: the angle-weighted mean of its net axes, signed per turn
+    sign = torch.sign(w_net[..., 1:2]).where(w_net[..., 1:2] != 0, torch.ones_like(w_net[..., 1:2]))  # optical y: down
+    mean_axis = (w_net * sign).sum(dim=(0, 2), keepdim=True)
+    mean_axis = mean_axis / mean_axis.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    fixed = net.clone()
+    fixed[..., :3, :3] = axis_angle_to_matrix(mean_axis * sign * angle_net)
+    return {'t': true, 'n': net, 'r': rot, 'x': trans, 'l': length, 'a': axis, 'g': angle, 'm': fixed}
 
 
 def _chunks(batch, depth, motion, idx):
@@ -86,7 +119,8 @@ def main() -> None:
     ap.add_argument('checkpoint', nargs='?', default='',
                     help='a results checkpoint.pt (without: untrained networks, for the true-depth variants)')
     ap.add_argument('--every', type=int, default=8)
-    ap.add_argument('--variants', default='tt,nt,tn,nn')
+    ap.add_argument('--variants', default='tt,nt,tn,nn',
+                    help='depth (t / n) then motion (t / n, or r / x / l: MOTION_NAMES) per variant')
     ap.add_argument('--held-out', action='store_true')
     ap.add_argument('--descent', type=int, default=0, metavar='STEPS',
                     help='instead of the Newton step: Adam (1e-3, one chunk of 4 samples a step, as the polish) '
@@ -128,7 +162,7 @@ def main() -> None:
               ' '.join(f'{n} {float(r):.4f}' for n, r in zip(names, ratio, strict=True)), flush=True)
         net_depth = net_depth / ratio.view(1, N, 1, 1, 1)
     depths = {'t': truth.true_depth, 'n': net_depth}
-    motions = {'t': truth.true_motion, 'n': net_motion}
+    motions = _hybrid_motions(truth.true_motion, net_motion)
     others = [n for i, n in enumerate(names) if i != model.ref_index]
     print(f'{len(fit)} samples' + (f', {len(held)} held out' if held else ''), flush=True)
     for key in args.variants.split(','):
@@ -138,7 +172,7 @@ def main() -> None:
                                     extrinsics=E_true)
         if args.descent:
             step = _descent(model, objective, args.descent, args.frames, E_true, args.full_batch)
-            line = f'{VARIANT_NAMES[key]} ({time.perf_counter() - t0:.0f} s): Adam from the truth, where it went'
+            line = f'{_variant_name(key)} ({time.perf_counter() - t0:.0f} s): Adam from the truth, where it went'
         else:
             g = objective.gradient(torch.zeros(objective.p, dtype=torch.float64, device=dev))
             H = curvature(objective)
@@ -149,7 +183,7 @@ def main() -> None:
             vals, vecs = torch.linalg.eigh(H)
             keep = vals > 1e-9 * vals.abs().max()
             step = line_search(objective, -((vecs[:, keep] / vals[keep]) @ vecs[:, keep].T @ g))
-            line = f'{VARIANT_NAMES[key]} ({time.perf_counter() - t0:.0f} s): minimum minus truth'
+            line = f'{_variant_name(key)} ({time.perf_counter() - t0:.0f} s): minimum minus truth'
         if held:
             other = FrozenObjective(model, _chunks(batch, depth, motion, held), args.frames, 1, False,
                                     extrinsics=E_true)

@@ -40,28 +40,47 @@ def depth_median_ratios(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
     return torch.stack([(pred[:, i][valid[:, i]] / true[:, i][valid[:, i]]).median() for i in range(pred.shape[1])])
 
 
-def _base_poses(bag: Path) -> tuple[np.ndarray, np.ndarray]:
-    """trajectory.csv: stamps (T,) and T_world<-base_link (T, 4, 4) at the nominal frame times."""
-    rows = np.loadtxt(bag / 'trajectory.csv', delimiter=',', skiprows=1, ndmin=2)
-    T = np.tile(np.eye(4), (len(rows), 1, 1))
-    c, s = np.cos(rows[:, 3]), np.sin(rows[:, 3])
+def _trajectory(bag: Path) -> np.ndarray:
+    """trajectory.csv's rows: stamp, x, y, yaw, speed, yaw rate at the nominal frame times."""
+    return np.loadtxt(bag / 'trajectory.csv', delimiter=',', skiprows=1, ndmin=2)
+
+
+def _base_poses_at(rows: np.ndarray, stamps_ns: np.ndarray) -> np.ndarray:
+    """(M, 4, 4) T_world<-base_link at any stamps: from the nearest row, the arc its speed and yaw
+    rate drive (the simulator's cameras capture up to milliseconds off the nominal frame times)."""
+    stamps_ns = np.asarray(stamps_ns, np.int64)
+    f = np.abs(rows[None, :, 0].astype(np.int64) - stamps_ns[:, None]).argmin(1)
+    dt = (stamps_ns - rows[f, 0].astype(np.int64)) * 1e-9
+    x, y, yaw, v, w = (rows[f, k] for k in range(1, 6))
+    yaw_t = yaw + w * dt
+    turning = np.abs(w) > 1e-9
+    w_safe = np.where(turning, w, 1.0)
+    dx = np.where(turning, v / w_safe * (np.sin(yaw_t) - np.sin(yaw)), v * dt * np.cos(yaw))
+    dy = np.where(turning, -v / w_safe * (np.cos(yaw_t) - np.cos(yaw)), v * dt * np.sin(yaw))
+    T = np.tile(np.eye(4), (len(stamps_ns), 1, 1))
+    c, s = np.cos(yaw_t), np.sin(yaw_t)
     T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
-    T[:, 0, 3], T[:, 1, 3] = rows[:, 1], rows[:, 2]
-    return rows[:, 0].astype(np.int64), T
+    T[:, 0, 3], T[:, 1, 3] = x + dx, y + dy
+    return T
 
 
 def true_camera_motion(bag: Path, samples: list[Sample], T_base_cam: dict[str, np.ndarray],
                        names: list[str]) -> np.ndarray:
-    """(M, N, 2, 4, 4) every camera's true ``T_{cam@k <- cam@t}``, k = t-1, t+1, at each sample's
-    stamp (the nearest frame of trajectory.csv)."""
-    stamps, T_wb = _base_poses(bag)
+    """(M, N, 2, 4, 4) every camera's true ``T_{cam@k <- cam@t}``, k = t-1, t+1, between its own
+    capture stamps (Sample.stamps; the nominal frame times of a sample without them)."""
+    rows = _trajectory(bag)
+    frame_stamps = rows[:, 0].astype(np.int64)
     out = np.zeros((len(samples), len(names), 2, 4, 4))
     for b, s in enumerate(samples):
-        k = int(np.clip(np.argmin(np.abs(stamps - s.stamp_ns)), 1, len(stamps) - 2))
+        if s.stamps is not None:
+            when = s.stamps
+        else:
+            k = int(np.clip(np.argmin(np.abs(frame_stamps - s.stamp_ns)), 1, len(rows) - 2))
+            when = np.tile(frame_stamps[k - 1:k + 2], (len(names), 1))
         for i, n in enumerate(names):
-            world_cam = T_wb[k] @ T_base_cam[n]
-            for j, dk in enumerate((-1, 1)):
-                out[b, i, j] = np.linalg.inv(T_wb[k + dk] @ T_base_cam[n]) @ world_cam
+            T_wc = _base_poses_at(rows, when[i]) @ T_base_cam[n]   # t-1, t, t+1
+            for j, k in enumerate((0, 2)):
+                out[b, i, j] = np.linalg.inv(T_wc[k]) @ T_wc[1]
     return out
 
 
