@@ -40,7 +40,8 @@ DEPTH_NAMES = {'t': 'true depth', 'n': 'net depth'}
 MOTION_NAMES = {'t': 'true motion', 'n': 'net motion', 'r': 'net rotation, true translation',
                 'x': 'true rotation, net translation', 'l': 'net motion at the true translation length',
                 'a': 'net motion turning about the true axis', 'g': 'net motion turning by the true angle',
-                'm': "net motion turning about each camera's mean net axis"}
+                'm': "net motion turning about each camera's mean net axis",
+                'p': 'net motion, its axis made square to its own direction of travel'}
 
 
 def _variant_name(key: str) -> str:
@@ -68,7 +69,13 @@ def _hybrid_motions(true: torch.Tensor, net: torch.Tensor) -> dict[str, torch.Te
     mean_axis = mean_axis / mean_axis.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     fixed = net.clone()
     fixed[..., :3, :3] = axis_angle_to_matrix(mean_axis * sign * angle_net)
-    return {'t': true, 'n': net, 'r': rot, 'x': trans, 'l': length, 'a': axis, 'g': angle, 'm': fixed}
+    # planar driving without side slip turns about an axis square to the direction of travel
+    heading = t / t.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    square = w_net - (w_net * heading).sum(-1, keepdim=True) * heading
+    square = square / square.norm(dim=-1, keepdim=True).clamp_min(1e-12) * angle_net
+    perp = net.clone()
+    perp[..., :3, :3] = axis_angle_to_matrix(square)
+    return {'t': true, 'n': net, 'r': rot, 'x': trans, 'l': length, 'a': axis, 'g': angle, 'm': fixed, 'p': perp}
 
 
 def _chunks(batch, depth, motion, idx):
