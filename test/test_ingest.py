@@ -228,6 +228,28 @@ def test_samples_carry_the_yaw_turned_only_when_the_odometry_gives_a_yaw_rate(ya
     assert s.turn == pytest.approx(np.array([[0.03, 0.03], [0.0315, 0.0285]]), rel=1e-6)
 
 
+def test_samples_before_the_odometrys_first_turn_get_their_turn_once_it_turns():
+    """A drive that starts straight reports a yaw rate of exactly 0.0 until its first turn: once the
+    odometry turns, the samples emitted before carry the angle they turned (zero), not None, which
+    would leave their rotation to the pose net (a tenth of each simulated bench drive)."""
+    got = []
+    pipe = IngestPipeline(['a', 'b'], 'a', load_config().ingest, got.append, {'a': np.eye(3), 'b': np.eye(3)})
+    img = np.zeros((4, 4, 3), np.uint8)
+    for j in range(30):  # straight to START + 0.48 s
+        pipe.add_velocity(START - 10**8 + j * 2 * 10**7, 5.0, 0.0)
+    for i in range(8):
+        pipe.add_image('a', START + i * 10**8, img)
+        pipe.add_image('b', START + i * 10**8 + 2_000_000, img)
+    assert got and all(s.turn is None for s in got)
+    early = list(got)
+    for j in range(30, 60):  # then a 0.3 rad/s turn
+        pipe.add_velocity(START - 10**8 + j * 2 * 10**7, 5.0, 0.3)
+    pipe.finish()
+    assert all(s.turn is not None for s in got)
+    assert np.array_equal(early[0].turn, np.zeros((2, 2)))  # frames 0-2 lie in the straight part
+    assert got[-1].turn == pytest.approx(np.full((2, 2), 0.03), rel=1e-4)
+
+
 def test_ros1_bag_gives_the_same_samples_as_its_rosbag2_source(tmp_path):
     from rosbags.convert import convert
     from rosbags.typesys import Stores, get_typestore

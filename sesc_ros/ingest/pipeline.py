@@ -10,6 +10,7 @@ from __future__ import annotations
 import bisect
 import collections
 import threading
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -173,6 +174,7 @@ def configured_levers(cfg: Config) -> dict[str, np.ndarray]:
 
 
 CLOCK_JUMP_NS = 1_000_000_000  # a stamp this far behind the latest is a clock that jumped back, not jitter
+MAX_WITHOUT_TURN = 10_000      # samples emitted before the odometry first turned, kept for their turn
 MAX_PENDING = 64               # images per camera awaiting partners (a flood, or a silent reference camera)
 
 
@@ -198,6 +200,7 @@ class IngestPipeline:
             n: collections.OrderedDict() for n in self.names}
         self._frames: collections.deque[_RigFrame] = collections.deque(maxlen=2 * cfg.frame_stride + 1)
         self._waiting: collections.deque[tuple[_RigFrame, _RigFrame, _RigFrame]] = collections.deque()
+        self._without_turn: collections.deque[weakref.ref[Sample]] = collections.deque(maxlen=MAX_WITHOUT_TURN)
         self._last_frame_stamp = -1
         self._last_used: dict[str, int] = {}  # per camera: stamp of its image in the latest rig frame
         self._gaps: collections.deque[int] = collections.deque(maxlen=50)
@@ -223,6 +226,8 @@ class IngestPipeline:
                 self._restart_time()
             self.velocity.add(stamp, v, w, tilt)
             self.stats.velocities += 1
+            if self.velocity.gives_yaw_rate and self._without_turn:
+                self._give_turns()
             self._flush_waiting(final=False)
 
     def add_image(self, name: str, stamp: int, rgb: np.ndarray) -> None:
@@ -361,4 +366,21 @@ class IngestPipeline:
             hires = _triplet(prev.hires, cur.hires, nxt.hires)
         self.stats.samples += 1
         stamps = np.stack([prev.stamps, cur.stamps, nxt.stamps], 1).astype(np.int64)
-        self.sink(Sample(images, K, dist, t0, v, w, turn=turn, hires=hires, motion=motion, stamps=stamps))
+        sample = Sample(images, K, dist, t0, v, w, turn=turn, hires=hires, motion=motion, stamps=stamps)
+        if turn is None:  # the odometry has not turned yet: a zero yaw rate may be a source that gives none
+            self._without_turn.append(weakref.ref(sample))
+        self.sink(sample)
+
+    def _give_turns(self) -> None:
+        """The odometry turned for the first time, so its yaw rates of exactly 0.0 so far were straight
+        driving, not a source that fills none: the samples emitted before get the angle they turned
+        (zero on a straight start) instead of leaving their rotation to the pose net."""
+        n = len(self.names)
+        while self._without_turn:
+            sample = self._without_turn.popleft()()
+            if sample is None or sample.turn is not None or sample.stamps is None:
+                continue  # dropped by the sink's buffer, or already given
+            a = np.concatenate([sample.stamps[:, 0], sample.stamps[:, 1]])
+            b = np.concatenate([sample.stamps[:, 1], sample.stamps[:, 2]])
+            if self.velocity.covers(int(a.min()), int(b.max()), self.tolerance_ns):
+                sample.turn = self.velocity.travel(a, b, self.levers * 2)[1].reshape(2, n).T
