@@ -53,6 +53,11 @@ class IngestConfig:
     lever_arm: bool = True                 # scale each camera's translation by the distance it travels
                                            # (vehicle speed + turn x its /tf_static position in the
                                            # odometry's frame); false or no /tf_static: the vehicle's
+    straight_start_turns: bool = False     # samples emitted before the odometry's first non-zero yaw rate
+                                           # get the angle they turned once it turns (zero on a straight
+                                           # start); off: they keep the pose net's angle, as a source that
+                                           # never fills the yaw rate does (docs/benchmarks.md "Session 35":
+                                           # measured on two bench drives, not adopted)
 
 
 @dataclass

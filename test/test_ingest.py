@@ -229,11 +229,15 @@ def test_samples_carry_the_yaw_turned_only_when_the_odometry_gives_a_yaw_rate(ya
 
 
 def test_samples_before_the_odometrys_first_turn_get_their_turn_once_it_turns():
-    """A drive that starts straight reports a yaw rate of exactly 0.0 until its first turn: once the
-    odometry turns, the samples emitted before carry the angle they turned (zero), not None, which
-    would leave their rotation to the pose net (a tenth of each simulated bench drive)."""
+    """ingest.straight_start_turns: a drive that starts straight reports a yaw rate of exactly 0.0
+    until its first turn; once the odometry turns, the samples emitted before carry the angle they
+    turned (zero), not None, which leaves their rotation to the pose net (a tenth of each simulated
+    bench drive). Off by default (docs/benchmarks.md "Session 35")."""
+    from dataclasses import replace
+
     got = []
-    pipe = IngestPipeline(['a', 'b'], 'a', load_config().ingest, got.append, {'a': np.eye(3), 'b': np.eye(3)})
+    cfg = replace(load_config().ingest, straight_start_turns=True)
+    pipe = IngestPipeline(['a', 'b'], 'a', cfg, got.append, {'a': np.eye(3), 'b': np.eye(3)})
     img = np.zeros((4, 4, 3), np.uint8)
     for j in range(30):  # straight to START + 0.48 s
         pipe.add_velocity(START - 10**8 + j * 2 * 10**7, 5.0, 0.0)

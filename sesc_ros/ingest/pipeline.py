@@ -367,7 +367,7 @@ class IngestPipeline:
         self.stats.samples += 1
         stamps = np.stack([prev.stamps, cur.stamps, nxt.stamps], 1).astype(np.int64)
         sample = Sample(images, K, dist, t0, v, w, turn=turn, hires=hires, motion=motion, stamps=stamps)
-        if turn is None:  # the odometry has not turned yet: a zero yaw rate may be a source that gives none
+        if turn is None and self.cfg.straight_start_turns:  # not turned yet: maybe a source that gives none
             self._without_turn.append(weakref.ref(sample))
         self.sink(sample)
 
