@@ -271,6 +271,7 @@ class IngestPipeline:
             q.clear()
         self.stats.dropped['no_odometry'] += len(self._waiting)
         self._waiting.clear()
+        self._without_turn.clear()  # their stamps belong to the old timeline
         self._frames.clear()
         self._gaps.clear()
         self._last_frame_stamp = -1
