@@ -127,7 +127,8 @@ def main() -> None:
                     help='a results checkpoint.pt (without: untrained networks, for the true-depth variants)')
     ap.add_argument('--every', type=int, default=8)
     ap.add_argument('--variants', default='tt,nt,tn,nn',
-                    help='depth (t / n) then motion (t / n, or r / x / l: MOTION_NAMES) per variant')
+                    help='depth (t / n) then motion (t / n, or a mix: r / x / l / a / g / m / p, MOTION_NAMES) '
+                         'per variant')
     ap.add_argument('--held-out', action='store_true')
     ap.add_argument('--descent', type=int, default=0, metavar='STEPS',
                     help='instead of the Newton step: Adam (1e-3, one chunk of 4 samples a step, as the polish) '

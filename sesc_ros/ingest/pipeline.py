@@ -379,7 +379,7 @@ class IngestPipeline:
         n = len(self.names)
         while self._without_turn:
             sample = self._without_turn.popleft()()
-            if sample is None or sample.turn is not None or sample.stamps is None:
+            if sample is None or sample.turn is not None:
                 continue  # dropped by the sink's buffer, or already given
             a = np.concatenate([sample.stamps[:, 0], sample.stamps[:, 1]])
             b = np.concatenate([sample.stamps[:, 1], sample.stamps[:, 2]])

@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from .geometry import axis_angle_to_matrix, make_transform, matrix_to_axis_angle
+from .geometry import axis_angle_to_matrix, make_transform, matrix_to_axis_angle, skew
 
 
 def _left_jacobian(w: Tensor) -> Tensor:
@@ -29,9 +29,7 @@ def _left_jacobian(w: Tensor) -> Tensor:
     small = theta2 < 1e-6
     b = torch.where(small, 0.5 - theta2 / 24.0, (1.0 - torch.cos(theta)) / theta2.clamp_min(1e-30))
     c = torch.where(small, 1.0 / 6.0 - theta2 / 120.0, (theta - torch.sin(theta)) / (theta2 * theta).clamp_min(1e-30))
-    zero = torch.zeros_like(w[..., 0])
-    K = torch.stack([zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0],
-                     -w[..., 1], w[..., 0], zero], -1).reshape(*w.shape[:-1], 3, 3)
+    K = skew(w)
     eye = torch.eye(3, dtype=w.dtype, device=w.device).expand_as(K)
     return eye + b * K + c * (K @ K)
 

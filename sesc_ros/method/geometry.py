@@ -43,6 +43,13 @@ def matrix_to_euler(R: Tensor) -> Tensor:
     return torch.stack([x, y, z], -1)
 
 
+def skew(v: Tensor) -> Tensor:
+    """(..., 3) -> (..., 3, 3) the cross-product matrix ``[v]x`` (``[v]x u = v x u``)."""
+    zero = torch.zeros_like(v[..., 0])
+    return torch.stack([zero, -v[..., 2], v[..., 1], v[..., 2], zero, -v[..., 0],
+                        -v[..., 1], v[..., 0], zero], -1).reshape(*v.shape[:-1], 3, 3)
+
+
 def axis_angle_to_matrix(v: Tensor) -> Tensor:
     """Rodrigues: (..., 3) axis-angle -> (..., 3, 3); exact and smooth at zero angle."""
     theta2 = (v * v).sum(-1, keepdim=True)[..., None]  # (..., 1, 1)
@@ -51,9 +58,7 @@ def axis_angle_to_matrix(v: Tensor) -> Tensor:
     # sin(t)/t and (1-cos t)/t^2 with Taylor fallbacks near 0
     a = torch.where(small, 1.0 - theta2 / 6.0, torch.sin(theta) / theta)
     b = torch.where(small, 0.5 - theta2 / 24.0, (1.0 - torch.cos(theta)) / theta2.clamp_min(1e-30))
-    zero = torch.zeros_like(v[..., 0])
-    K = torch.stack([zero, -v[..., 2], v[..., 1], v[..., 2], zero, -v[..., 0],
-                     -v[..., 1], v[..., 0], zero], -1).reshape(*v.shape[:-1], 3, 3)
+    K = skew(v)
     eye = torch.eye(3, dtype=v.dtype, device=v.device).expand_as(K)
     return eye + a * K + b * (K @ K)
 
