@@ -34,6 +34,7 @@ from sesc_ros.method.geometry import axis_angle_to_matrix, matrix_to_axis_angle
 from sesc_ros.method.losses import view_synthesis
 from sesc_ros.method.model import Forward
 from sesc_ros.method.photometric_uncertainty import CHUNK, FrozenObjective, curvature, line_search
+from sesc_ros.method.turn_alignment import estimate_for_model
 
 DEPTH_NAMES = {'t': 'true depth', 'n': 'net depth'}
 # the ego-motion in the spatio-temporal pairs: the simulator's, the pose net's, or one part of each
@@ -147,6 +148,9 @@ def main() -> None:
                     help='the Newton step in the rotations alone, the centres held at the truth')
     ap.add_argument('--frames', type=int, default=0, choices=(0, 1),
                     help='1: same-time pairs alone (spatial_frames 1); 0: also the spatio-temporal pairs')
+    ap.add_argument('--align-turns', choices=('net', 'road'), default='',
+                    help='the net motion turns about one axis per camera by the odometry\'s signed angle '
+                         '(train.align_turns, method/turn_alignment.py)')
     args = ap.parse_args()
     if args.erode:
         _erode_validity()
@@ -160,6 +164,12 @@ def main() -> None:
     held = list(range(1, B, 2)) if args.held_out else []
     dev = truth.trainer.device
     E_true = torch.from_numpy(np.stack([truth.ground_truth.camera(n).T_cam_from_ref for n in names])).to(dev)
+    if args.align_turns:
+        found = estimate_for_model(model, truth.trainer.source, dev, args.align_turns, cfg.train.align_turns_rows)
+        assert found is not None, 'no moving samples'
+        model.turn_axes = found[0]
+        print('turning axes:', ', '.join(f'{n} {f.source} {f.axis} {f.tilt_deg:.2f} deg {f.reason}'
+                                         for n, f in zip(names, found[1], strict=True)), flush=True)
     with torch.no_grad():
         net_motion = model.predict_poses(batch)
         net_depth = model.predict_depth(batch)[0]

@@ -33,6 +33,17 @@ from .sample import Sample
 CURVE_EVERY = 25  # steps between two points of the error-against-time curve (with ground truth)
 
 
+def describe_turn_alignment(stage: str, facts: dict[str, dict]) -> str:
+    """One line: each camera's turning axis in the stage (the road's normal or the pose net's)."""
+    parts = []
+    for n, f in facts.items():
+        if f['source'] == 'road':
+            parts.append(f"{n} road ({f['tilt_deg']:.2f} deg from the net's)")
+        else:
+            parts.append(f"{n} {f['source']}" + (f" ({f['reason']})" if f['reason'] else ''))
+    return f"stage {stage}: each camera turns about one axis by the odometry's angle: " + ', '.join(parts)
+
+
 def curve_point(snap: Snapshot, seconds: float, stage: str, gt: GroundTruth, reference: str) -> tuple:
     """One point of the time-to-accuracy curve: (step, seconds, stage, mean m, mean deg)."""
     return (snap.global_step, round(seconds, 2), stage,
@@ -267,6 +278,8 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
                 end = trainer.stage_ends[-1]
                 tqdm.write(f'stage {end["stage"]}: {end["steps"]} of {end["cap"]} steps, {end["reason"]}',
                            file=sys.stderr)
+                if 'turn_alignment' in end:
+                    tqdm.write(describe_turn_alignment(end['stage'], end['turn_alignment']), file=sys.stderr)
                 if gt is not None:
                     errs = extrinsic_errors(snap.extrinsics, gt.extrinsics(), ing.cfg.reference_name)
                     tqdm.write(format_table(errs, f'after stage {trainer.stages[current].name} '

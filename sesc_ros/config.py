@@ -127,6 +127,11 @@ class TrainConfig:
                                            # neighbour captured milliseconds later has moved on by that part
                                            # of its ego-motion (method/capture_times.py); false: every image
                                            # of a rig frame at the reference's instant (the paper's)
+    align_turns: str = ''                  # net | road: from stage 3 on, each camera turns about one axis by the
+                                           # odometry's signed angle (its rotation's other components the pose
+                                           # net's): the net's mean axis, or the road's normal from the trained
+                                           # depth (method/turn_alignment.py); '': the net's own axis and sign
+    align_turns_rows: float = 0.3          # the bottom share of the rows that align_turns=road fits the road to
     smooth_weight: float = 1e-3
     pose_rot_weight: float = 1.0
     pose_trans_weight: float = 1.0
@@ -254,6 +259,11 @@ class Config:
             raise ConfigError(f'node.input_qos: sensor_data or reliable, got {self.node.input_qos!r}')
         if self.node.after_convergence not in ('refine', 'idle'):
             raise ConfigError(f'node.after_convergence: refine or idle, got {self.node.after_convergence!r}')
+        if self.train.align_turns not in ('', 'net', 'road'):
+            raise ConfigError(f"train.align_turns: net, road or '' (off), got {self.train.align_turns!r}")
+        if not 0.0 < self.train.align_turns_rows <= 1.0:
+            raise ConfigError(f'train.align_turns_rows: a share of the rows in (0, 1], '
+                              f'got {self.train.align_turns_rows}')
         if self.train.rig_positions not in ('translation', 'centre'):
             raise ConfigError(f'train.rig_positions: translation or centre, got {self.train.rig_positions!r}')
         if self.train.stage2_keep not in STAGE2_KEEP_RULES:

@@ -22,6 +22,7 @@ from .losses.smoothness import smoothness_loss
 from .losses.view_synthesis import identity_error, spatial_loss, temporal_loss
 from .networks import DepthNet, PoseNet
 from .rig import LearnableRig
+from .turn_alignment import turn_about
 
 
 def _with_length(v: Tensor, length: Tensor, eps: float = 1e-6) -> Tensor:
@@ -114,6 +115,9 @@ class SescModel(nn.Module):
         # the velocity, not a depth net a few per cent short. Used only while scale_depth is on.
         self.depth_log_scale = nn.Parameter(torch.zeros(len(rig.names)))
         self.scale_depth = False
+        # (N, 3) each camera's unit turning axis (train.align_turns, set by the trainer per stage; a zero
+        # row: that camera's own axis): the rotation's component along it is the odometry's signed angle
+        self.turn_axes: Tensor | None = None
         self.rig = rig
         names = rig.names
         self.ref_index = names.index(rig.reference)
@@ -163,13 +167,23 @@ class SescModel(nn.Module):
         out[..., :2, 2] = K[..., :2, 2] + d[:, 2:] * size
         return out
 
-    def predict_poses(self, batch: Batch) -> Tensor:
-        B, N = batch.size
+    def _pose_vectors(self, batch: Batch) -> tuple[Tensor, Tensor]:
+        """The pose net's rotation vectors and translations (2 B N, 3) of ``T_{later <- earlier}`` for
+        the pairs (t-1, t) then (t, t+1), rows ordered (context, sample, camera), before any scaling."""
+        B, _ = batch.size
         imgs = batch.images.flatten(0, 1)  # (B*N, 3, 3, H, W)
         earlier = torch.cat([imgs[:, 0], imgs[:, 1]])
         later = torch.cat([imgs[:, 1], imgs[:, 2]])
         aa, t = self.pose_net(earlier, later)
-        t = t + self.pose_bias.repeat(B, 1).repeat(2, 1)  # rows ordered (context, sample, camera)
+        return aa, t + self.pose_bias.repeat(B, 1).repeat(2, 1)
+
+    def raw_rotations(self, batch: Batch) -> Tensor:
+        """The pose net's own rotation vectors (``_pose_vectors``), without the odometry's angle."""
+        return self._pose_vectors(batch)[0]
+
+    def predict_poses(self, batch: Batch) -> Tensor:
+        B, N = batch.size
+        aa, t = self._pose_vectors(batch)
         measured = batch.dist
         if self.levers is not None and batch.motion is not None:  # the lever arms follow the estimate
             measured = lever_distances(batch.motion, self.levers)
@@ -177,7 +191,15 @@ class SescModel(nn.Module):
         if self.rotation_from_odometry and batch.turn is not None:
             turn = torch.cat([batch.turn[..., 0].reshape(-1), batch.turn[..., 1].reshape(-1)])
             known = batch.has_turn[:, None].expand(B, N).reshape(-1).repeat(2)
-            aa = torch.where(known[:, None], scale_rotation(aa, turn), aa)
+            if self.turn_axes is not None and batch.motion is not None:  # the odometry's sign, one axis
+                yaw = torch.cat([batch.motion[..., 0, 3].reshape(-1), batch.motion[..., 1, 3].reshape(-1)])
+                axes = self.turn_axes.to(aa).repeat(2 * B, 1)
+                has_axis = axes.norm(dim=-1) > 0
+                turned = turn_about(aa, axes, torch.copysign(turn, yaw))
+                aa = torch.where((known & has_axis)[:, None], turned,
+                                 torch.where(known[:, None], scale_rotation(aa, turn), aa))
+            else:
+                aa = torch.where(known[:, None], scale_rotation(aa, turn), aa)
         T = pose_vector_to_transform(aa, scale_translation(t, dist))
         T_prev = invert_transform(T[:B * N])   # net(I_-1, I_0) = T_{0 <- -1}; we need T_{-1 <- 0}
         T_next = T[B * N:]

@@ -11,7 +11,7 @@ import importlib
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,7 @@ from .snapshot import Quality, Snapshot
 from .stage2_centres import translations_after_rotation
 from .stage2_check import FRACTIONS, check_corrections
 from .step_guard import StepGuard
+from .turn_alignment import estimate_for_model
 from .weight_average import TailAverage
 
 MAX_LOG_ROWS = 20_000
@@ -112,6 +113,7 @@ class Trainer:
             self._place_from_positions(OPTICAL_IN_BASE)
         if self.unplaced:
             self.model.pose_trans_weight = 0.0
+        self.turn_facts: dict[str, dict] = {}  # train.align_turns: the current stage's per-camera estimate
         self.stage2 = RotationStage({n: cfg.ingest.prior_sigma_deg for n in self.rig.others if n not in no_prior})
         self.frozen = FrozenNetCache()  # what the frozen nets give each sample
         self.per_image = FrozenNetCache(MAX_IDENTITY_MB)  # what a sample's images alone give (never cleared)
@@ -158,6 +160,7 @@ class Trainer:
             for p in module.parameters():
                 p.requires_grad_(train)
         m.pose_bias.requires_grad_(stage.train_pose)
+        self._align_turns(stage)
         m.scale_depth = stage.learn_depth_scale
         m.depth_log_scale.requires_grad_(stage.learn_depth_scale)
         learn_K = self.cfg.train.learn_intrinsics and not stage.full_batch_motion  # SESC(I): every stage but 2
@@ -204,6 +207,22 @@ class Trainer:
         if stage.schedule == 'cosine':
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
+
+    def _align_turns(self, stage: Stage) -> None:
+        """train.align_turns: the stage's rotations turn about one axis per camera by the odometry's signed
+        angle, the axes estimated from the networks the stage starts from (method/turn_alignment.py)."""
+        m = self.model
+        m.turn_axes = None
+        self.turn_facts = {}
+        if not (self.cfg.train.align_turns and m.rotation_from_odometry and 'spatial' in stage.losses):
+            return
+        found = estimate_for_model(m, self.source, self.device, self.cfg.train.align_turns,
+                                   self.cfg.train.align_turns_rows)
+        if found is None:
+            return
+        axes, facts = found
+        m.turn_axes = axes.to(self.device)
+        self.turn_facts = {n: asdict(f) for n, f in zip(m.rig.names, facts, strict=True)}
 
     @staticmethod
     def _average_window(stage: Stage) -> int:
@@ -261,6 +280,8 @@ class Trainer:
             end['lr_extrinsics'] = s.lr_extrinsics  # the polish's is higher from a prior
         if stage.learn_depth_scale:
             end['depth_scale'] = {n: round(v, 5) for n, v in self.model.depth_scales().items()}
+        if self.turn_facts:
+            end['turn_alignment'] = self.turn_facts
         return end
 
     def translation_starts(self) -> dict:

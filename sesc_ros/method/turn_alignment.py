@@ -1,0 +1,179 @@
+"""Each camera's turn about one axis with the odometry's signed angle, not the pose net's own axis.
+
+Velocity and yaw-rate scaling set the length of the pose net's rotation to the angle the odometry
+turned, keeping the net's axis and its sign. Where the net barely sees a turn (a tight corner at low
+speed: 0.01-0.1 deg predicted for 1.7 deg turned on the stereo bench drive) its axis is noise, and the
+scaling blows that noise up to the full angle: 8 of 64 turning intervals of one camera turned the wrong
+way (docs/benchmarks.md "Session 36"), and in the spatio-temporal pairs those rotations move each
+camera's position along the direction of travel. Here each camera gets one turning axis per stage: the
+slope of the net's rotation vectors regressed on the odometry's signed yaw (its direction and sign), or,
+with ``road``, the normal of a plane fitted to the bottom rows of the camera's trained depth, signed by
+that slope (a vehicle on a road turns about the road's normal: 0.4 deg from the truth on the same drive
+against 1.3-1.8 deg for the net's mean axis). The rotation's component along the axis is then the
+odometry's signed angle; the net keeps the components square to it (the pitch and roll it sees).
+
+With ``road``, a camera whose bottom rows are not a plane (too few inliers, a height below
+``MIN_HEIGHT_M``) or whose normal is more than ``MAX_TILT_DEG`` from the net's axis turns about the
+net's axis.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from ..sample import Sample, collate
+
+MAX_SAMPLES = 48        # samples whose depth and ego-motion the estimate reads
+CHUNK = 8               # of them through the networks at a time
+MIN_SPEED_MPS = 1.0     # a sample slower than this shows no turning
+MIN_INLIERS = 0.3       # the share of the bottom rows' points the plane must explain
+MIN_HEIGHT_M = 0.2      # a camera nearer its plane than this is not looking at the road
+MAX_TILT_DEG = 5.0      # a normal further from the net's axis than this is not the road's
+INLIER_BAND = 0.05      # a point is on the plane within this share of the camera's height
+MAX_RANGE_M = 40.0      # points further than this are too coarse for the fit
+
+
+@dataclass
+class CameraTurn:
+    """One camera's turning axis (camera frame, ``aa ~ yaw * axis``), where it came from (``net`` or
+    ``road``), the road plane's fit, the angle between the net's axis and the road's normal, and why
+    the road's was not used (``reason``)."""
+
+    axis: tuple[float, float, float] | None
+    source: str
+    height_m: float = 0.0
+    inliers: float = 0.0
+    tilt_deg: float = 0.0
+    reason: str = ''
+
+
+def fit_plane(points: Tensor, iters: int = 5) -> tuple[Tensor, float, float]:
+    """Unit normal (towards the camera), height and inlier share of the plane through ``points``
+    (M, 3): least squares, refitted to the points within ``INLIER_BAND`` of the last fit's height."""
+    points = points.double()
+    keep = torch.ones(len(points), dtype=torch.bool, device=points.device)
+    n, h = points.new_tensor([0.0, -1.0, 0.0]), 1.0
+    for _ in range(iters):
+        if int(keep.sum()) < 3:
+            break
+        p = points[keep]
+        c = p.mean(0)
+        n = torch.linalg.svd(p - c, full_matrices=False).Vh[2]
+        n = -n if float(n @ c) > 0 else n  # the camera on the normal's side: n . x + h = 0 with h > 0
+        h = -float(n @ c)
+        keep = (points @ n + h).abs() < INLIER_BAND * abs(h)
+    return n, h, float(keep.double().mean())
+
+
+def turn_about(aa: Tensor, axis: Tensor, angle: Tensor) -> Tensor:
+    """Rotation vectors ``aa`` (M, 3) with their component along the unit ``axis`` (M, 3) replaced by
+    the signed ``angle`` (M,): the odometry's turn about the camera's axis, the net's rest."""
+    return aa - (aa * axis).sum(-1, keepdim=True) * axis + angle[:, None] * axis
+
+
+def net_axes(aa: Tensor, yaw: Tensor) -> Tensor:
+    """(N, 3) the slope of each camera's rotation vectors ``aa`` (M, N, 3) regressed on the signed yaw
+    ``yaw`` (M, N) through the origin (zero where nothing turned)."""
+    aa, yaw = aa.double(), yaw.double()
+    return (aa * yaw[..., None]).sum(0) / yaw.square().sum(0).clamp_min(1e-12)[:, None]
+
+
+def road_normals(depth: Tensor, K: Tensor, masks: Tensor | None, rows: float
+                 ) -> list[tuple[Tensor, float, float] | None]:
+    """Per camera, the plane (normal, height, inlier share) of the bottom ``rows`` share of every
+    ``depth`` map (B, N, H, W) at intrinsics ``K`` (B, N, 3, 3), usable pixels ``masks`` (N, H, W);
+    None where too few points have depth."""
+    B, N, H, W = depth.shape
+    r0 = min(int(round(H * (1.0 - rows))), H - 1)
+    v, u = torch.meshgrid(torch.arange(r0, H, dtype=torch.float64, device=depth.device),
+                          torch.arange(W, dtype=torch.float64, device=depth.device), indexing='ij')
+    pix = torch.stack([u.reshape(-1), v.reshape(-1), torch.ones_like(u).reshape(-1)])  # (3, P)
+    planes: list[tuple[Tensor, float, float] | None] = []
+    for i in range(N):
+        d = depth[:, i, r0:].double().reshape(B, -1)                                      # (B, P)
+        rays = torch.linalg.inv(K[:, i].double()) @ pix                                   # (B, 3, P)
+        use = (d > 0.1) & (d < MAX_RANGE_M)
+        if masks is not None:
+            use &= masks[i, r0:].reshape(1, -1) > 0
+        pts = (rays * d[:, None]).transpose(1, 2)[use]
+        planes.append(fit_plane(pts) if len(pts) >= 100 else None)
+    return planes
+
+
+def estimate(aa: Tensor, yaw: Tensor, source: str, depth: Tensor | None = None, K: Tensor | None = None,
+             masks: Tensor | None = None, rows: float = 0.3) -> tuple[Tensor, list[CameraTurn]]:
+    """Each camera's unit turning axis (N, 3) from the net's rotation vectors ``aa`` (M, N, 3) over
+    intervals the odometry turned ``yaw`` (M, N), and with ``source`` ``road`` the road planes of
+    ``depth`` / ``K`` / ``masks`` (``road_normals``); zero rows where the net never turned."""
+    slope = net_axes(aa, yaw)
+    N = slope.shape[0]
+    planes = road_normals(depth, K, masks, rows) if source == 'road' and depth is not None else [None] * N
+    axes = torch.zeros_like(slope)
+    facts = []
+    for i in range(N):
+        if float(slope[i].norm()) < 1e-9:
+            facts.append(CameraTurn(None, 'none', reason='the pose net does not turn with the odometry'))
+            continue
+        d = slope[i] / slope[i].norm()
+        axes[i] = d
+        fact = CameraTurn(tuple(round(x, 5) for x in d.tolist()), 'net')
+        if source == 'road':
+            plane = planes[i]
+            if plane is None:
+                fact.reason = 'no depth in the bottom rows'
+            else:
+                n, h, share = plane
+                n = n if float(n @ d) > 0 else -n
+                tilt = float(torch.rad2deg(torch.arccos((n @ d).clamp(-1.0, 1.0))))
+                fact.height_m, fact.inliers, fact.tilt_deg = round(h, 4), round(share, 3), round(tilt, 3)
+                fact.reason = ('the plane explains too few of the bottom rows' if share < MIN_INLIERS else
+                               f'the plane lies {h:.2f} m from the camera' if h < MIN_HEIGHT_M else
+                               f'the plane is {tilt:.1f} deg from the turning' if tilt > MAX_TILT_DEG else '')
+                if not fact.reason:
+                    axes[i] = n
+                    fact.axis, fact.source = tuple(round(x, 5) for x in n.tolist()), 'road'
+        facts.append(fact)
+    return axes, facts
+
+
+def samples_for_estimate(source: Sequence[Sample]) -> list[Sample]:
+    """Up to ``MAX_SAMPLES`` moving samples spread evenly over ``source``, preferring those whose
+    odometry gives the turn."""
+    moving = [s for s in source if abs(s.speed) > MIN_SPEED_MPS and s.motion is not None]
+    step = max(len(moving) // MAX_SAMPLES, 1)
+    return moving[::step][:MAX_SAMPLES]
+
+
+@torch.no_grad()
+def estimate_for_model(model, source: Sequence[Sample], device: torch.device, axis_source: str, rows: float
+                       ) -> tuple[Tensor, list[CameraTurn]] | None:
+    """``estimate`` on ``model``'s current networks (in eval mode, the net's own rotations) over
+    ``source``'s moving samples; None without any."""
+    samples = samples_for_estimate(source)
+    if not samples:
+        return None
+    modes = [(net, net.training) for net in (model.depth_net, model.pose_net)]
+    for net, _ in modes:
+        net.eval()
+    try:
+        aas, yaws, depths, Ks = [], [], [], []
+        for a in range(0, len(samples), CHUNK):  # a few samples at a time: the live node's memory
+            batch = collate(samples[a:a + CHUNK], device)
+            assert batch.motion is not None
+            B, N = batch.size
+            aas.append(model.raw_rotations(batch).reshape(2, B, N, 3).flatten(0, 1))
+            yaws.append(batch.motion[..., 3].permute(2, 0, 1).flatten(0, 1))  # (2 B, N), pairs (t-1, t), (t, t+1)
+            if axis_source == 'road':
+                depths.append(model.predict_depth(batch)[0].reshape(B, N, *batch.images.shape[-2:]))
+                Ks.append(model.intrinsics(batch.K))
+        masks = model.masks[:, 0] if model.use_masks else None
+        road = axis_source == 'road'
+        return estimate(torch.cat(aas), torch.cat(yaws), axis_source, torch.cat(depths) if road else None,
+                        torch.cat(Ks) if road else None, masks, rows)
+    finally:
+        for net, mode in modes:
+            net.train(mode)
