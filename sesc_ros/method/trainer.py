@@ -209,12 +209,14 @@ class Trainer:
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
 
     def _align_turns(self, stage: Stage) -> None:
-        """train.align_turns: the stage's rotations turn about one axis per camera by the odometry's signed
-        angle, the axes estimated from the networks the stage starts from (method/turn_alignment.py)."""
+        """train.align_turns: a stage with the pose net frozen (the polish) turns each camera about one axis
+        by the odometry's signed angle, the axes estimated from those networks (method/turn_alignment.py).
+        Not while the pose net trains: its axis moves, and the temporal term trains it on its own motion."""
         m = self.model
         m.turn_axes = None
         self.turn_facts = {}
-        if not (self.cfg.train.align_turns and m.rotation_from_odometry and 'spatial' in stage.losses):
+        if not (self.cfg.train.align_turns and m.rotation_from_odometry and 'spatial' in stage.losses
+                and not stage.train_pose):
             return
         found = estimate_for_model(m, self.source, self.device, self.cfg.train.align_turns,
                                    self.cfg.train.align_turns_rows)

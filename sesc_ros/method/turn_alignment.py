@@ -51,12 +51,31 @@ class CameraTurn:
     reason: str = ''
 
 
-def fit_plane(points: Tensor, iters: int = 5) -> tuple[Tensor, float, float]:
-    """Unit normal (towards the camera), height and inlier share of the plane through ``points``
-    (M, 3): least squares, refitted to the points within ``INLIER_BAND`` of the last fit's height."""
+def _plane_through(p: Tensor) -> tuple[Tensor, Tensor]:
+    """Unit normals (..., 3) towards the camera and heights (...) of the planes through the point
+    triples ``p`` (..., 3, 3): ``n . x + h = 0`` with ``h > 0``."""
+    n = torch.linalg.cross(p[..., 1, :] - p[..., 0, :], p[..., 2, :] - p[..., 0, :])
+    n = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    h = -(n * p[..., 0, :]).sum(-1)
+    flip = torch.where(h < 0, -1.0, 1.0).to(n)
+    return n * flip[..., None], h * flip
+
+
+def fit_plane(points: Tensor, hypotheses: int = 256, iters: int = 4) -> tuple[Tensor, float, float]:
+    """Unit normal (towards the camera), height and inlier share of the dominant plane through
+    ``points`` (M, 3): the best of ``hypotheses`` planes through random point triples (seeded: the
+    same points give the same plane), then least squares over the points within ``INLIER_BAND`` of
+    the camera's height from it, refitted ``iters`` times. A wall or a parked car in the bottom rows
+    is a smaller plane than the road."""
     points = points.double()
-    keep = torch.ones(len(points), dtype=torch.bool, device=points.device)
-    n, h = points.new_tensor([0.0, -1.0, 0.0]), 1.0
+    g = torch.Generator(device='cpu').manual_seed(0)
+    probe = points[torch.randint(len(points), (min(len(points), 20_000),), generator=g).to(points.device)]
+    triples = probe[torch.randint(len(probe), (hypotheses, 3), generator=g).to(points.device)]
+    n, h = _plane_through(triples)                                           # (K, 3), (K,)
+    score = ((probe @ n.T + h).abs() < INLIER_BAND * h.abs()).sum(0)         # (K,)
+    best = int(score.argmax())
+    n, h = n[best], float(h[best])
+    keep = (points @ n + h).abs() < INLIER_BAND * abs(h)
     for _ in range(iters):
         if int(keep.sum()) < 3:
             break
