@@ -37,11 +37,13 @@ def describe_turn_alignment(stage: str, facts: dict[str, dict]) -> str:
     """One line: each camera's turning axis in the stage (the road's normal or the pose net's)."""
     parts = []
     for n, f in facts.items():
+        wrong = f" ({100 * f['wrong_way']:.0f} % of its turns the other way)" if f['source'] != 'none' else ''
         if f['source'] == 'road':
-            parts.append(f"{n} road ({f['tilt_deg']:.2f} deg from the net's)")
+            parts.append(f"{n} road, {f['tilt_deg']:.2f} deg from the net's axis{wrong}")
         else:
-            parts.append(f"{n} {f['source']}" + (f" ({f['reason']})" if f['reason'] else ''))
-    return f"stage {stage}: each camera turns about one axis by the odometry's angle: " + ', '.join(parts)
+            parts.append(f"{n} {f['source']}{wrong}" + (f": {f['reason']}" if f['reason'] else ''))
+    return (f"stage {stage}: each camera turns about one axis by the odometry's signed angle (the pose net "
+            'had turned ' + ', '.join(parts) + ')')
 
 
 def curve_point(snap: Snapshot, seconds: float, stage: str, gt: GroundTruth, reference: str) -> tuple:

@@ -127,10 +127,12 @@ class TrainConfig:
                                            # neighbour captured milliseconds later has moved on by that part
                                            # of its ego-motion (method/capture_times.py); false: every image
                                            # of a rig frame at the reference's instant (the paper's)
-    align_turns: str = ''                  # net | road: from stage 3 on, each camera turns about one axis by the
-                                           # odometry's signed angle (its rotation's other components the pose
-                                           # net's): the net's mean axis, or the road's normal from the trained
-                                           # depth (method/turn_alignment.py); '': the net's own axis and sign
+    align_turns: str = 'net'               # net | road | '': the polish (pose net frozen) turns each camera about
+                                           # one axis by the odometry's signed angle, the pose net keeping its
+                                           # rotation's other components: the axis is the slope of the net's
+                                           # rotations on the odometry's signed yaw (net) or the road's normal
+                                           # from the trained depth (road); '': the net's own axis and sign
+                                           # (method/turn_alignment.py)
     align_turns_rows: float = 0.3          # the bottom share of the rows that align_turns=road fits the road to
     smooth_weight: float = 1e-3
     pose_rot_weight: float = 1.0

@@ -19,6 +19,7 @@ net's axis.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -35,6 +36,7 @@ MIN_HEIGHT_M = 0.2      # a camera nearer its plane than this is not looking at 
 MAX_TILT_DEG = 5.0      # a normal further from the net's axis than this is not the road's
 INLIER_BAND = 0.05      # a point is on the plane within this share of the camera's height
 MAX_RANGE_M = 40.0      # points further than this are too coarse for the fit
+MIN_TURN_DEG = 0.2      # an interval turning less than this counts as straight in ``CameraTurn.wrong_way``
 
 
 @dataclass
@@ -45,6 +47,7 @@ class CameraTurn:
 
     axis: tuple[float, float, float] | None
     source: str
+    wrong_way: float = 0.0  # the share of the intervals turning over MIN_TURN_DEG that the net turned the other way
     height_m: float = 0.0
     inliers: float = 0.0
     tilt_deg: float = 0.0
@@ -139,7 +142,9 @@ def estimate(aa: Tensor, yaw: Tensor, source: str, depth: Tensor | None = None, 
             continue
         d = slope[i] / slope[i].norm()
         axes[i] = d
-        fact = CameraTurn(tuple(round(x, 5) for x in d.tolist()), 'net')
+        turning = yaw[:, i].abs() > math.radians(MIN_TURN_DEG)
+        wrong = float(((aa[:, i].double() @ d) * yaw[:, i] < 0)[turning].double().mean()) if turning.any() else 0.0
+        fact = CameraTurn(tuple(round(x, 5) for x in d.tolist()), 'net', round(wrong, 3))
         if source == 'road':
             plane = planes[i]
             if plane is None:
