@@ -121,3 +121,35 @@ def test_align_turns_is_net_road_or_off():
         config_from_dict({'train': {'align_turns': 'yes'}})
     with pytest.raises(ConfigError, match='align_turns_rows'):
         config_from_dict({'train': {'align_turns': 'road', 'align_turns_rows': 0.0}})
+
+
+def _turning_sample(seed: int, yaw: float):
+    sample = dummy_sample(2, seed=seed)
+    sample.turn = np.full((2, 2), abs(yaw))
+    sample.motion = np.zeros((2, 2, 4), np.float32)
+    sample.motion[..., 0], sample.motion[..., 3] = 0.9, yaw
+    return sample
+
+
+def test_only_the_polish_turns_about_the_axes_estimated_at_its_start(tiny_config):
+    from sesc_ros.method.trainer import Trainer
+
+    cams = [{'name': 'a', 'neighbors': ['b']}, {'name': 'b', 'neighbors': ['a']}]
+    cfg = tiny_config(cams, {'skip_stages': ['monodepth', 'rotation', 'extrinsics'], 'checkpoint_every': 0,
+                             'stages': {'end_to_end': {'steps': 1}, 'polish': {'steps': 1}}})
+    assert cfg.train.align_turns == 'net'  # the default
+    samples = [_turning_sample(i, 0.02 * (-1) ** i) for i in range(6)]
+    tr = Trainer(cfg, ['a', 'b'], samples)
+    tr.step()  # stage 4 trains the pose net: its own axis
+    assert tr.stages[0].name == 'end_to_end' and tr.model.turn_axes is None
+    tr.step()  # the polish
+    axes = tr.model.turn_axes
+    assert axes is not None and torch.allclose(axes.norm(dim=-1), torch.ones(2, dtype=axes.dtype))
+    end = tr.stage_ends[-1]
+    assert end['stage'] == 'polish' and set(end['turn_alignment']) == {'a', 'b'}
+    assert all(f['source'] == 'net' for f in end['turn_alignment'].values())
+    train = {'skip_stages': ['monodepth', 'rotation', 'extrinsics', 'end_to_end'], 'checkpoint_every': 0,
+             'stages': {'polish': {'steps': 1}}}
+    plain = Trainer(tiny_config(cams, {**train, 'align_turns': ''}), ['a', 'b'], samples)
+    plain.step()
+    assert plain.model.turn_axes is None and 'turn_alignment' not in plain.stage_ends[-1]
