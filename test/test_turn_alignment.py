@@ -132,13 +132,16 @@ def _turning_sample(seed: int, yaw: float):
 
 
 def test_only_the_polish_turns_about_the_axes_estimated_at_its_start(tiny_config):
+    from sesc_ros.ingest.sample_buffer import SampleBuffer
     from sesc_ros.method.trainer import Trainer
 
     cams = [{'name': 'a', 'neighbors': ['b']}, {'name': 'b', 'neighbors': ['a']}]
     cfg = tiny_config(cams, {'skip_stages': ['monodepth', 'rotation', 'extrinsics'], 'checkpoint_every': 0,
                              'stages': {'end_to_end': {'steps': 1}, 'polish': {'steps': 1}}})
     assert cfg.train.align_turns == 'net'  # the default
-    samples = [_turning_sample(i, 0.02 * (-1) ** i) for i in range(6)]
+    samples = SampleBuffer(10**9)  # the live node's source: its indices wrap round
+    for i in range(6):
+        samples.append(_turning_sample(i, 0.02 * (-1) ** i))
     tr = Trainer(cfg, ['a', 'b'], samples)
     tr.step()  # stage 4 trains the pose net: its own axis
     assert tr.stages[0].name == 'end_to_end' and tr.model.turn_axes is None

@@ -165,9 +165,10 @@ def estimate(aa: Tensor, yaw: Tensor, source: str, depth: Tensor | None = None, 
 
 
 def samples_for_estimate(source: Sequence[Sample]) -> list[Sample]:
-    """Up to ``MAX_SAMPLES`` moving samples spread evenly over ``source``, preferring those whose
-    odometry gives the turn."""
-    moving = [s for s in source if abs(s.speed) > MIN_SPEED_MPS and s.motion is not None]
+    """Up to ``MAX_SAMPLES`` moving samples with the odometry's motion, spread evenly over ``source``
+    (by index: the live node's SampleBuffer wraps its indices round and never ends an iteration)."""
+    held = [source[i] for i in range(len(source))]
+    moving = [s for s in held if abs(s.speed) > MIN_SPEED_MPS and s.motion is not None]
     step = max(len(moving) // MAX_SAMPLES, 1)
     return moving[::step][:MAX_SAMPLES]
 
