@@ -82,6 +82,8 @@ class StageConfig:
     steps: int = 0
     lr_nets: float = 0.0
     lr_extrinsics: float = 0.0
+    lr_rotations: float = 0.0              # the cameras' rotations (radians) at their own rate; 0 = lr_extrinsics,
+                                           # one rate for radians and metres
     schedule: str = ''                     # constant | cosine (decay to 1e-3 of the rates); '' = the table's
     min_steps: int = 0                     # converged-early check starts after this many steps
     tol_deg: float = 0.0                   # early stop when rotation change over the window is below

@@ -189,7 +189,13 @@ class Trainer:
             if travel:
                 rig_params = [p for p in rig_params if p is not m.rig.translation]
                 groups.append({'params': [m.rig.translation], 'lr': s.lr_extrinsics * self.cfg.train.travel_lr_factor})
-            groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
+            if s.lr_rotations > 0:  # radians at their own rate (a step of 3e-3 is 3 mm but 0.17 deg)
+                rotations = [p for p in rig_params if p is m.rig.euler or p is m.rig.seq_euler]
+                rig_params = [p for p in rig_params if p is not m.rig.euler and p is not m.rig.seq_euler]
+                if rotations:
+                    groups.append({'params': rotations, 'lr': s.lr_rotations})
+            if rig_params:
+                groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
         if stage.learn_depth_scale:
             groups.append({'params': [m.depth_log_scale], 'lr': s.lr_extrinsics})
         if learn_K:
