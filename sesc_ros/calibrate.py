@@ -34,16 +34,17 @@ CURVE_EVERY = 25  # steps between two points of the error-against-time curve (wi
 
 
 def describe_turn_alignment(stage: str, facts: dict[str, dict]) -> str:
-    """One line: each camera's turning axis in the stage (the road's normal or the pose net's)."""
+    """One line: each camera's turning axis in the stage (the road's normal or the pose net's), and how
+    often the net's own rotation had turned the other way from the odometry."""
     parts = []
     for n, f in facts.items():
-        wrong = f" ({100 * f['wrong_way']:.0f} % of its turns the other way)" if f['source'] != 'none' else ''
-        if f['source'] == 'road':
-            parts.append(f"{n} road, {f['tilt_deg']:.2f} deg from the net's axis{wrong}")
-        else:
-            parts.append(f"{n} {f['source']}{wrong}" + (f": {f['reason']}" if f['reason'] else ''))
-    return (f"stage {stage}: each camera turns about one axis by the odometry's signed angle (the pose net "
-            'had turned ' + ', '.join(parts) + ')')
+        if f['source'] == 'none':
+            parts.append(f"{n}: its own axis ({f['reason']})")
+            continue
+        axis = (f"the road's normal, {f['tilt_deg']:.2f} deg from the net's axis" if f['source'] == 'road'
+                else "the net's mean axis" + (f" ({f['reason']})" if f['reason'] else ''))
+        parts.append(f"{n}: {axis}; the net had turned {100 * f['wrong_way']:.0f} % of the turns the other way")
+    return f"stage {stage}: each camera turns about one axis by the odometry's signed angle: " + ' | '.join(parts)
 
 
 def curve_point(snap: Snapshot, seconds: float, stage: str, gt: GroundTruth, reference: str) -> tuple:

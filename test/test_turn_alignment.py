@@ -9,6 +9,7 @@ import torch
 from conftest import dummy_sample
 from torch import nn
 
+from sesc_ros.calibrate import describe_turn_alignment
 from sesc_ros.config import ConfigError, config_from_dict
 from sesc_ros.method.geometry import axis_angle_to_matrix, matrix_to_axis_angle
 from sesc_ros.method.model import SescModel
@@ -151,6 +152,8 @@ def test_only_the_polish_turns_about_the_axes_estimated_at_its_start(tiny_config
     end = tr.stage_ends[-1]
     assert end['stage'] == 'polish' and set(end['turn_alignment']) == {'a', 'b'}
     assert all(f['source'] == 'net' for f in end['turn_alignment'].values())
+    line = describe_turn_alignment('polish', end['turn_alignment'])
+    assert line.count("the net's mean axis") == 2 and '% of the turns the other way' in line
     train = {'skip_stages': ['monodepth', 'rotation', 'extrinsics', 'end_to_end'], 'checkpoint_every': 0,
              'stages': {'polish': {'steps': 1}}}
     plain = Trainer(tiny_config(cams, {**train, 'align_turns': ''}), ['a', 'b'], samples)
