@@ -5,12 +5,13 @@ turned, keeping the net's axis and its sign. Where the net barely sees a turn (a
 speed: 0.01-0.1 deg predicted for 1.7 deg turned on the stereo bench drive) its axis is noise, and the
 scaling blows that noise up to the full angle: 8 of 64 turning intervals of one camera turned the wrong
 way (docs/benchmarks.md "Session 36"), and in the spatio-temporal pairs those rotations move each
-camera's position along the direction of travel. Here each camera gets one turning axis per stage: the
-slope of the net's rotation vectors regressed on the odometry's signed yaw (its direction and sign), or,
-with ``road``, the normal of a plane fitted to the bottom rows of the camera's trained depth, signed by
-that slope (a vehicle on a road turns about the road's normal: 0.4 deg from the truth on the same drive
-against 1.3-1.8 deg for the net's mean axis). The rotation's component along the axis is then the
-odometry's signed angle; the net keeps the components square to it (the pitch and roll it sees).
+camera's position along the direction of travel. Here each camera gets one turning axis for the
+polish (whose networks are frozen): the slope of the net's rotation vectors regressed on the odometry's
+signed yaw (its direction and sign; 0.3-0.4 deg from the truth on that drive), or, with ``road``, the
+normal of a plane fitted to the bottom rows of the camera's trained depth, signed by that slope (a
+vehicle on a road turns about the road's normal; 0.1-0.2 deg). The rotation's component along the axis
+is then the odometry's signed angle; the net keeps the components square to it (the pitch and roll it
+sees).
 
 With ``road``, a camera whose bottom rows are not a plane (too few inliers, a height below
 ``MIN_HEIGHT_M``) or whose normal is more than ``MAX_TILT_DEG`` from the net's axis turns about the
