@@ -43,9 +43,9 @@ def main() -> None:
     B, N = batch.size
     with torch.no_grad():
         net_depth = model.predict_depth(batch)[0].reshape(B, N, *batch.images.shape[-2:])
-        aa = model.raw_rotations(batch).reshape(2, B, N, 3).flatten(0, 1)
+        aa = model.raw_rotations(batch).reshape(2 * B, N, 3)
     K = model.intrinsics(batch.K)
-    yaw = batch.motion[..., 3].permute(2, 0, 1).flatten(0, 1)  # the odometry's signed yaw, as aa's rows
+    yaw = model.signed_yaw(batch).reshape(2 * B, N)
     masks = model.masks[:, 0] if model.use_masks else None
     planes = {label: road_normals(d, K, masks, args.rows)
               for label, d in (('true depth', truth.true_depth[:, :, 0]), ('net depth', net_depth))}

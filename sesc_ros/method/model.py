@@ -181,6 +181,13 @@ class SescModel(nn.Module):
         """The pose net's own rotation vectors (``_pose_vectors``), without the odometry's angle."""
         return self._pose_vectors(batch)[0]
 
+    @staticmethod
+    def signed_yaw(batch: Batch) -> Tensor:
+        """(2 B N,) the odometry's signed yaw over each pair of ``_pose_vectors`` (``Sample.motion``), in
+        its row order; needs ``batch.motion``."""
+        assert batch.motion is not None
+        return torch.cat([batch.motion[..., 0, 3].reshape(-1), batch.motion[..., 1, 3].reshape(-1)])
+
     def predict_poses(self, batch: Batch) -> Tensor:
         B, N = batch.size
         aa, t = self._pose_vectors(batch)
@@ -191,15 +198,13 @@ class SescModel(nn.Module):
         if self.rotation_from_odometry and batch.turn is not None:
             turn = torch.cat([batch.turn[..., 0].reshape(-1), batch.turn[..., 1].reshape(-1)])
             known = batch.has_turn[:, None].expand(B, N).reshape(-1).repeat(2)
+            scaled = torch.where(known[:, None], scale_rotation(aa, turn), aa)
             if self.turn_axes is not None and batch.motion is not None:  # the odometry's sign, one axis
-                yaw = torch.cat([batch.motion[..., 0, 3].reshape(-1), batch.motion[..., 1, 3].reshape(-1)])
                 axes = self.turn_axes.to(aa).repeat(2 * B, 1)
-                has_axis = axes.norm(dim=-1) > 0
-                turned = turn_about(aa, axes, torch.copysign(turn, yaw))
-                aa = torch.where((known & has_axis)[:, None], turned,
-                                 torch.where(known[:, None], scale_rotation(aa, turn), aa))
-            else:
-                aa = torch.where(known[:, None], scale_rotation(aa, turn), aa)
+                aligned = known & (axes.norm(dim=-1) > 0)  # a zero row: that camera's own axis
+                turned = turn_about(aa, axes, torch.copysign(turn, self.signed_yaw(batch)))
+                scaled = torch.where(aligned[:, None], turned, scaled)
+            aa = scaled
         T = pose_vector_to_transform(aa, scale_translation(t, dist))
         T_prev = invert_transform(T[:B * N])   # net(I_-1, I_0) = T_{0 <- -1}; we need T_{-1 <- 0}
         T_next = T[B * N:]

@@ -168,8 +168,12 @@ class Trainer:
         # the photometric stages move the cameras' centres where train.rig_positions says so (rig.py)
         m.rig.use_centres(self.cfg.train.rig_positions == 'centre' and stage.refines_extrinsics)
         rig_params = [m.rig.euler] if stage.full_batch_motion else list(m.rig.parameters())
+
+        def is_rotation(p: torch.Tensor) -> bool:
+            return p is m.rig.euler or p is m.rig.seq_euler
+
         if stage.hold_rotations:
-            rig_params = [p for p in rig_params if p is not m.rig.euler and p is not m.rig.seq_euler]
+            rig_params = [p for p in rig_params if not is_rotation(p)]
         if stage.full_batch_motion and self.stage2.fit_start is None:
             self.stage2.fit_start = m.rig.euler.detach().clone()
         for p in m.rig.parameters():  # (an empty residual table of a single drive never trains)
@@ -190,8 +194,8 @@ class Trainer:
                 rig_params = [p for p in rig_params if p is not m.rig.translation]
                 groups.append({'params': [m.rig.translation], 'lr': s.lr_extrinsics * self.cfg.train.travel_lr_factor})
             if s.lr_rotations > 0:  # radians at their own rate (a step of 3e-3 is 3 mm but 0.17 deg)
-                rotations = [p for p in rig_params if p is m.rig.euler or p is m.rig.seq_euler]
-                rig_params = [p for p in rig_params if p is not m.rig.euler and p is not m.rig.seq_euler]
+                rotations = [p for p in rig_params if is_rotation(p)]
+                rig_params = [p for p in rig_params if not is_rotation(p)]
                 if rotations:
                     groups.append({'params': rotations, 'lr': s.lr_rotations})
             if rig_params:

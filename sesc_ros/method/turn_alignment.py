@@ -185,19 +185,18 @@ def estimate_for_model(model, source: Sequence[Sample], device: torch.device, ax
     modes = [(net, net.training) for net in (model.depth_net, model.pose_net)]
     for net, _ in modes:
         net.eval()
+    road = axis_source == 'road'
     try:
         aas, yaws, depths, Ks = [], [], [], []
         for a in range(0, len(samples), CHUNK):  # a few samples at a time: the live node's memory
             batch = collate(samples[a:a + CHUNK], device)
-            assert batch.motion is not None
             B, N = batch.size
-            aas.append(model.raw_rotations(batch).reshape(2, B, N, 3).flatten(0, 1))
-            yaws.append(batch.motion[..., 3].permute(2, 0, 1).flatten(0, 1))  # (2 B, N), pairs (t-1, t), (t, t+1)
-            if axis_source == 'road':
+            aas.append(model.raw_rotations(batch).reshape(2 * B, N, 3))  # rows: pairs (t-1, t), (t, t+1)
+            yaws.append(model.signed_yaw(batch).reshape(2 * B, N))
+            if road:
                 depths.append(model.predict_depth(batch)[0].reshape(B, N, *batch.images.shape[-2:]))
                 Ks.append(model.intrinsics(batch.K))
         masks = model.masks[:, 0] if model.use_masks else None
-        road = axis_source == 'road'
         return estimate(torch.cat(aas), torch.cat(yaws), axis_source, torch.cat(depths) if road else None,
                         torch.cat(Ks) if road else None, masks, rows)
     finally:
