@@ -159,3 +159,45 @@ def test_only_the_polish_turns_about_the_axes_estimated_at_its_start(tiny_config
     plain = Trainer(tiny_config(cams, {**train, 'align_turns': ''}), ['a', 'b'], samples)
     plain.step()
     assert plain.model.turn_axes is None and 'turn_alignment' not in plain.stage_ends[-1]
+
+
+def test_under_torchrun_every_rank_turns_about_the_axes_of_all_ranks_samples(tiny_config):
+    """Each rank holds its own share of the samples; with ``gather`` (DistContext.gather_rows) the fit
+    pools every rank's rows, so the ranks' axes are the single-process fit over the union, and a rank
+    without a moving sample still joins the collective (else the others would wait on it)."""
+    from sesc_ros.method.trainer import Trainer
+    from sesc_ros.method.turn_alignment import estimate_for_model
+
+    cams = [{'name': 'a', 'neighbors': ['b']}, {'name': 'b', 'neighbors': ['a']}]
+    samples = [_turning_sample(i, 0.01 * (i + 1) * (-1) ** (i // 2)) for i in range(8)]
+    model = Trainer(tiny_config(cams, {'checkpoint_every': 0}), ['a', 'b'], samples).model
+    device = torch.device('cpu')
+    share_0, share_1 = samples[0::2], samples[1::2]
+    rows_1: list[torch.Tensor] = []
+
+    def keep(x: torch.Tensor) -> torch.Tensor:  # rank 1's own rows, as it hands them to the collective
+        rows_1.append(x)
+        return x
+
+    estimate_for_model(model, share_1, device, 'net', 0.3, gather=keep)
+    assert [r.shape[0] for r in rows_1] == [2 * len(share_1)] * 2  # rotations and yaws, two pairs a sample
+
+    def keep_in(calls: list[torch.Tensor]):
+        return lambda x: calls.append(x) or x
+
+    def gather_from(ranks_after: list[torch.Tensor]):
+        later = iter(ranks_after)
+        return lambda x: torch.cat([x, next(later)])
+
+    pooled, _ = estimate_for_model(model, share_0, device, 'net', 0.3, gather=gather_from(rows_1))
+    whole, _ = estimate_for_model(model, samples, device, 'net', 0.3)
+    alone, _ = estimate_for_model(model, share_0, device, 'net', 0.3)
+    assert torch.allclose(pooled, whole, atol=1e-6)
+    assert not torch.allclose(alone, whole, atol=1e-3)  # without pooling rank 0 would turn about its own
+    empty, _ = estimate_for_model(model, [], device, 'net', 0.3, gather=gather_from(rows_1))
+    on_1, _ = estimate_for_model(model, share_1, device, 'net', 0.3)
+    assert torch.allclose(empty, on_1, atol=1e-6)
+    assert estimate_for_model(model, [], device, 'net', 0.3) is None
+    calls: list[torch.Tensor] = []
+    estimate_for_model(model, share_0, device, 'road', 0.3, gather=keep_in(calls))
+    assert [c.dim() for c in calls] == [3, 2, 4, 4]  # road pools the depth and intrinsics as well

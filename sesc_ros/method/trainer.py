@@ -229,7 +229,8 @@ class Trainer:
                 and not stage.train_pose):
             return
         found = estimate_for_model(m, self.source, self.device, self.cfg.train.align_turns,
-                                   self.cfg.train.align_turns_rows)
+                                   self.cfg.train.align_turns_rows,
+                                   gather=self.dist.gather_rows if self.dist.enabled else None)
         if found is None:
             return
         axes, facts = found

@@ -21,7 +21,7 @@ net's axis.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -175,30 +175,40 @@ def samples_for_estimate(source: Sequence[Sample]) -> list[Sample]:
 
 
 @torch.no_grad()
-def estimate_for_model(model, source: Sequence[Sample], device: torch.device, axis_source: str, rows: float
-                       ) -> tuple[Tensor, list[CameraTurn]] | None:
+def estimate_for_model(model, source: Sequence[Sample], device: torch.device, axis_source: str, rows: float,
+                       gather: Callable[[Tensor], Tensor] | None = None) -> tuple[Tensor, list[CameraTurn]] | None:
     """``estimate`` on ``model``'s current networks (in eval mode, the net's own rotations) over
-    ``source``'s moving samples; None without any."""
+    ``source``'s moving samples; None without any. ``gather`` (torch.distributed: every rank's rows in
+    rank order, ``DistContext.gather_rows``) pools the rows of every rank's share before the fit, so
+    that every rank turns its cameras about the same axes; every rank must call it, with samples or
+    without."""
     samples = samples_for_estimate(source)
-    if not samples:
+    if not samples and gather is None:
         return None
     modes = [(net, net.training) for net in (model.depth_net, model.pose_net)]
     for net, _ in modes:
         net.eval()
     road = axis_source == 'road'
+    N, H, W = len(model.rig.names), model.cfg.model.height, model.cfg.model.width
     try:
-        aas, yaws, depths, Ks = [], [], [], []
+        aas, yaws = [torch.zeros(0, N, 3, device=device)], [torch.zeros(0, N, device=device)]
+        depths, Ks = [torch.zeros(0, N, H, W, device=device)], [torch.zeros(0, N, 3, 3, device=device)]
         for a in range(0, len(samples), CHUNK):  # a few samples at a time: the live node's memory
             batch = collate(samples[a:a + CHUNK], device)
-            B, N = batch.size
+            B = batch.size[0]
             aas.append(model.raw_rotations(batch).reshape(2 * B, N, 3))  # rows: pairs (t-1, t), (t, t+1)
             yaws.append(model.signed_yaw(batch).reshape(2 * B, N))
             if road:
-                depths.append(model.predict_depth(batch)[0].reshape(B, N, *batch.images.shape[-2:]))
+                depths.append(model.predict_depth(batch)[0].reshape(B, N, H, W))
                 Ks.append(model.intrinsics(batch.K))
+        pooled = [torch.cat(x) for x in (aas, yaws, depths, Ks)]
+        if gather is not None:
+            pooled = [gather(x) for x in (pooled if road else pooled[:2])] + ([] if road else pooled[2:])
+        aa, yaw, depth, K = pooled
+        if aa.shape[0] == 0:
+            return None
         masks = model.masks[:, 0] if model.use_masks else None
-        return estimate(torch.cat(aas), torch.cat(yaws), axis_source, torch.cat(depths) if road else None,
-                        torch.cat(Ks) if road else None, masks, rows)
+        return estimate(aa, yaw, axis_source, depth if road else None, K if road else None, masks, rows)
     finally:
         for net, mode in modes:
             net.train(mode)
