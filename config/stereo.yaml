@@ -22,3 +22,10 @@ calibrator:
         # Not the table's default: on the ddad6 surround rig it turned the cameras 0.06 deg further
         # (docs/benchmarks.md "Session 30").
         end_to_end: {average_nets: 150}
+        # ... and the polish scales the frozen depth of each camera to the velocity's metric scale (the
+        # temporal term): a pair's one overlap reads the baseline's length at the depth's scale, and the
+        # trained depth is 1-2 % short (scripts/depth_band_probe.py). Three drives, from the same states
+        # after stage 4: 3.2 / 4.6 / 6.8 mm -> 1.3 / 4.9 / 5.1 mm at the same rotation, the polish 15 s
+        # longer. Not the table's default: on the ddad6 surround rig it did not help (0.204 -> 0.210
+        # deg; docs/benchmarks.md "Session 37").
+        polish: {depth_scale: camera}
