@@ -203,7 +203,8 @@ def estimate_for_model(model, source: Sequence[Sample], device: torch.device, ax
                 Ks.append(model.intrinsics(batch.K))
         pooled = [torch.cat(x) for x in (aas, yaws, depths, Ks)]
         if gather is not None:
-            pooled = [gather(x) for x in (pooled if road else pooled[:2])] + ([] if road else pooled[2:])
+            shared = 4 if road else 2  # the road fit pools the depth and intrinsics as well
+            pooled[:shared] = [gather(x) for x in pooled[:shared]]
         aa, yaw, depth, K = pooled
         if aa.shape[0] == 0:
             return None
