@@ -173,17 +173,13 @@ def test_under_torchrun_every_rank_turns_about_the_axes_of_all_ranks_samples(tin
     model = Trainer(tiny_config(cams, {'checkpoint_every': 0}), ['a', 'b'], samples).model
     device = torch.device('cpu')
     share_0, share_1 = samples[0::2], samples[1::2]
-    rows_1: list[torch.Tensor] = []
 
-    def keep(x: torch.Tensor) -> torch.Tensor:  # rank 1's own rows, as it hands them to the collective
-        rows_1.append(x)
-        return x
-
-    estimate_for_model(model, share_1, device, 'net', 0.3, gather=keep)
-    assert [r.shape[0] for r in rows_1] == [2 * len(share_1)] * 2  # rotations and yaws, two pairs a sample
-
-    def keep_in(calls: list[torch.Tensor]):
+    def keep_in(calls: list[torch.Tensor]):  # a rank's own rows, as it hands them to the collective
         return lambda x: calls.append(x) or x
+
+    rows_1: list[torch.Tensor] = []
+    estimate_for_model(model, share_1, device, 'net', 0.3, gather=keep_in(rows_1))
+    assert [r.shape[0] for r in rows_1] == [2 * len(share_1)] * 2  # rotations and yaws, two pairs a sample
 
     def gather_from(ranks_after: list[torch.Tensor]):
         later = iter(ranks_after)
