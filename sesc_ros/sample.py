@@ -29,6 +29,11 @@ class Sample:
     #                                   capture times: a rig frame's images need not share one instant)
 
     @property
+    def hires_factor(self) -> int:
+        """The multiple of the training resolution that ``hires`` holds (1: none)."""
+        return 1 if self.hires is None else self.hires.shape[2] // self.images.shape[2]
+
+    @property
     def nbytes(self) -> int:
         extra = sum(a.nbytes for a in (self.turn, self.hires, self.motion, self.stamps) if a is not None)
         return int(self.images.nbytes + self.K.nbytes + self.dist.nbytes + extra)

@@ -102,11 +102,50 @@ def test_a_second_resolution_keeps_frame_t_at_it_and_trains_on_the_exact_area_me
     pooled = frames[1].reshape(96, 2, 160, 2, 3).astype(float).mean((1, 3))
     assert np.abs(s.images[0, 1].astype(float) - pooled).max() <= 0.5 + 1e-9
     assert s.nbytes > s.images.nbytes + s.hires.nbytes - 1
+    # a camera keeps no more than its own images hold: a second resolution above them is not made up
+    def camera(w: int, h: int):
+        return decode_camera_info(bm.camera_info_msg(np.array([[w, 0, w / 2], [0, w, h / 2], [0, 0, 1.0]]), w, h,
+                                                     1, 'f', None))
+
+    assert ImagePreparer(camera(160, 96), 160, 96, hires=2).hires == 1 and prep.hires == 2
+    assert ImagePreparer(camera(480, 288), 160, 96, hires=4).hires == 2  # 3x: it holds 2x, not 4x
+    assert ImagePreparer(camera(640, 190), 160, 96, hires=2).hires == 1  # wide enough, two rows short
     # which resolution ingest keeps follows the curriculum
     cams = [{'name': 'a'}, {'name': 'b'}]
     assert hires_factor(config_from_dict({'cameras': cams}).train) == 1
     polish = {'polish': {'steps': 10, 'resolution': 2}}
     assert hires_factor(config_from_dict({'cameras': cams, 'train': {'stages': polish}}).train) == 2
+
+
+def _two_camera_samples(factors: dict[str, int], hires: int) -> list:
+    """Samples of cameras a / b whose images arrive at ``factors`` x 16x8 (their preparers' own
+    multiples), through a pipeline that asks for ``hires``."""
+    got = []
+    pipe = IngestPipeline(['a', 'b'], 'a', load_config().ingest, got.append, hires=hires)
+    for n, f in factors.items():
+        pipe.set_intrinsics(n, np.eye(3), f)
+    frames = {n: [RNG.integers(0, 255, (8 * f, 16 * f, 3), dtype=np.uint8) for _ in range(4)]
+              for n, f in factors.items()}
+    for i in range(4):
+        for n in factors:
+            pipe.add_image(n, START + i * 10**8, frames[n][i])
+    for j in range(40):
+        pipe.add_velocity(START - 10**8 + j * 2 * 10**7, 5.0, 0.0)
+    pipe.finish()
+    assert got
+    return got
+
+
+def test_a_rig_frame_keeps_the_second_resolution_that_every_camera_holds():
+    """A camera whose own images are smaller than the asked-for multiple arrives at its own
+    (ImagePreparer.hires): the samples hold every camera at the training size, and a second
+    resolution only at the largest multiple that every camera reaches."""
+    s = _two_camera_samples({'a': 2, 'b': 1}, hires=2)[0]
+    assert s.images.shape == (2, 3, 8, 16, 3) and s.hires is None and s.hires_factor == 1
+    s = _two_camera_samples({'a': 4, 'b': 2}, hires=4)[0]
+    assert s.images.shape == (2, 3, 8, 16, 3) and s.hires.shape == (2, 3, 16, 32, 3) and s.hires_factor == 2
+    s = _two_camera_samples({'a': 2, 'b': 2}, hires=2)[0]
+    assert s.hires.shape == (2, 3, 16, 32, 3) and s.hires_factor == 2
 
 
 def _samples(path, cfg=None):

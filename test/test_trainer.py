@@ -237,6 +237,31 @@ def test_a_polish_at_twice_the_resolution_trains_the_extrinsics_alone(tiny_confi
     after = _state(tr)
     assert all(torch.equal(nets[k], after[k]) for k in nets if k.startswith(('depth_net', 'pose_net')))
     assert not np.allclose(tr.rig.as_numpy()['left'], rig['left'])
+    assert tr.resolution == 2
+
+
+def test_a_polish_above_what_the_samples_hold_runs_at_the_training_resolution_and_says_so(tiny_config):
+    """Samples of cameras whose own images are no larger than the training size carry no second
+    resolution (ingest.decode.hires_within): a polish asked for at 2x runs the 1x polish, to the
+    digit, and tells the user, instead of failing or upsampling."""
+    def polished(resolution: int) -> tuple[Trainer, list[str]]:
+        stages = {**SHORT, 'polish': {'steps': 3, 'resolution': resolution, 'lr_extrinsics': 1e-2}}
+        cfg = tiny_config(CAMS, {'stages': stages, 'checkpoint_every': 0, 'stage2_guard': False})
+        tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(4)])
+        said: list[str] = []
+        tr.notify = said.append
+        while not tr.finished:
+            tr.step()
+        return tr, said
+
+    at_2x, said_2x = polished(2)
+    at_1x, said_1x = polished(0)
+    assert at_2x.resolution == 1
+    assert all(np.array_equal(at_2x.rig.as_numpy()[n], at_1x.rig.as_numpy()[n]) for n in ('left', 'back'))
+    assert [m for m in said_2x if 'resolution' in m] == [
+        "polish at 1x the training resolution, not 2x: the samples hold no more (a camera's own images are "
+        'smaller than that)']
+    assert not [m for m in said_1x if 'resolution' in m]
 
 
 def _polished(tiny_config, **polish) -> tuple[Trainer, dict[str, np.ndarray], float]:

@@ -185,7 +185,7 @@ def replay(reader: BagReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
                                                  hires)
             except DecodeError as exc:
                 raise BagError(f'cameras.{c.name}.info_topic: {exc}') from None
-            pipeline.set_intrinsics(c.name, preparers[c.name].K)
+            pipeline.set_intrinsics(c.name, preparers[c.name].K, preparers[c.name].hires)
     conns = [c for c in reader.connections if c.topic in by_topic]
     if not conns:
         raise BagError('bag: none of the configured topics are in the bag; it holds:\n' + describe_topics(reader))
@@ -215,7 +215,7 @@ def replay(reader: BagReader, cfg: Config, cams: BagCameras, sink: Callable[[Sam
                     if name not in preparers:
                         intr = cams.camera_info[name] = decode_camera_info(msg)
                         preparers[name] = ImagePreparer(intr, cfg.model.width, cfg.model.height, hires)
-                        pipeline.set_intrinsics(name, preparers[name].K)
+                        pipeline.set_intrinsics(name, preparers[name].K, preparers[name].hires)
                 else:
                     if name not in preparers:
                         pipeline.drop('no_camera_info')

@@ -99,6 +99,14 @@ def _scale_K(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
                      [0.0, K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5], [0.0, 0.0, 1.0]])
 
 
+def hires_within(requested: int, source_w: int, source_h: int, width: int, height: int) -> int:
+    """The largest of 4 / 2 / 1, at most ``requested``, whose multiple of the training size (width,
+    height) a camera's own (source_w, source_h) images cover: above them a second resolution would only
+    be upsampled, 4-16x the pixels for nothing the images hold."""
+    return max(f for f in (1, 2, 4) if f <= max(requested, 1) and (f == 1 or (
+        source_w >= f * width and source_h >= f * height)))
+
+
 class ImagePreparer:
     """Undistort (when D is non-zero) and resize to the training resolution, scaling K to match.
 
@@ -109,9 +117,11 @@ class ImagePreparer:
 
     def __init__(self, intr: Intrinsics, width: int, height: int, hires: int = 1) -> None:
         """``hires`` > 1: images come out at that multiple of (width, height), for a stage that
-        refines above the training resolution (the pipeline makes the training-size copy); ``K``
-        stays the training resolution's."""
-        self.intr, self.hires = intr, hires
+        refines above the training resolution (the pipeline makes the training-size copy), or at the
+        largest multiple the camera's own images hold (``self.hires``, 1: the training resolution
+        alone); ``K`` stays the training resolution's."""
+        self.intr, self.hires = intr, hires_within(hires, intr.width, intr.height, width, height)
+        hires = self.hires
         self.K = _scale_K(intr.K, width / intr.width, height / intr.height)
         width, height = width * hires, height * hires
         self.width, self.height = width, height

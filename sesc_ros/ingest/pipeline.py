@@ -58,6 +58,13 @@ class _RigFrame:
     hires: list[np.ndarray] | None = None  # the same images at ``hires`` x the training resolution
 
 
+def _reduced(image: np.ndarray, f: int) -> np.ndarray:
+    """``image`` at 1 / ``f`` of its size (the exact f x f mean), or itself."""
+    if f == 1:
+        return image
+    return cv2.resize(image, (image.shape[1] // f, image.shape[0] // f), interpolation=cv2.INTER_AREA)
+
+
 def _triplet(prev: list[np.ndarray], cur: list[np.ndarray], nxt: list[np.ndarray]) -> np.ndarray:
     """(N, 3, H, W, 3) uint8: each camera's frames t-1, t, t+1, one copy of each image, no temporaries."""
     out = np.empty((len(cur), 3, *cur[0].shape), np.uint8)
@@ -187,9 +194,11 @@ class IngestPipeline:
         """``levers``: each camera's position in the odometry's frame (from /tf_static), so that every
         camera's translation is scaled to the distance it travels itself; without them, the vehicle's.
         ``hires`` > 1: images arrive at that multiple of the training resolution
-        (``ImagePreparer(..., hires)``); samples carry their frames at both."""
+        (``ImagePreparer(..., hires)``), or at a camera's own smaller one (``set_intrinsics``); samples
+        carry their frames at the training resolution and at the largest multiple every camera holds."""
         self.names, self.cfg, self.sink = list(names), cfg, sink
         self.hires = hires
+        self.factor: dict[str, int] = {n: hires for n in self.names}  # each camera's images' multiple
         self.levers = [np.asarray(levers[n], float) if levers and n in levers else None for n in self.names]
         self.ref = self.names.index(reference)
         self.K: dict[str, np.ndarray] = dict(intrinsics or {})
@@ -207,9 +216,13 @@ class IngestPipeline:
         self.slop_ns = int(cfg.sync_slop_ms * 1e6)
         self.tolerance_ns = int(cfg.velocity_tolerance_ms * 1e6)
 
-    def set_intrinsics(self, name: str, K: np.ndarray) -> None:
+    def set_intrinsics(self, name: str, K: np.ndarray, hires: int | None = None) -> None:
+        """``K`` at the training resolution; ``hires``: the multiple of it the camera's images arrive at
+        (its ``ImagePreparer.hires``; None: the pipeline's)."""
         with self._lock:
             self.K[name] = np.asarray(K, float)
+            if hires is not None:
+                self.factor[name] = min(hires, self.hires)
 
     def drop(self, reason: str, n: int = 1) -> None:
         with self._lock:
@@ -308,9 +321,12 @@ class IngestPipeline:
     def _rig_frame(self, stamps: np.ndarray, images: list[np.ndarray]) -> _RigFrame:
         if self.hires == 1:
             return _RigFrame(stamps, images)
-        f = self.hires  # an integer factor: INTER_AREA is the exact f x f mean, as the model's pooling
-        small = [cv2.resize(im, (im.shape[1] // f, im.shape[0] // f), interpolation=cv2.INTER_AREA) for im in images]
-        return _RigFrame(stamps, small, images)
+        factors = [self.factor[n] for n in self.names]
+        # integer factors: INTER_AREA is the exact f x f mean, as the model's pooling
+        small = [_reduced(im, f) for im, f in zip(images, factors, strict=True)]
+        g = min(factors)  # the frame's second resolution: the largest that every camera holds
+        hires = [_reduced(im, f // g) for im, f in zip(images, factors, strict=True)] if g > 1 else None
+        return _RigFrame(stamps, small, hires)
 
     def _add_frame(self, frame: _RigFrame) -> None:
         t = int(frame.stamps[self.ref])
@@ -363,7 +379,7 @@ class IngestPipeline:
         images = _triplet(prev.images, cur.images, nxt.images)
         K = np.stack([self.K[n] for n in self.names])
         hires = None
-        if cur.hires is not None:
+        if all(f.hires is not None for f in (prev, cur, nxt)):
             hires = _triplet(prev.hires, cur.hires, nxt.hires)
         self.stats.samples += 1
         stamps = np.stack([prev.stamps, cur.stamps, nxt.stamps], 1).astype(np.int64)

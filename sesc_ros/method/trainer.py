@@ -124,6 +124,7 @@ class Trainer:
         self.guard = StepGuard(cfg.train.max_bad_steps)  # non-finite / exploding steps undone and counted
         self.final_uncertainty: dict[str, dict] = {}  # the end's per-camera 1-sigma (photometric_uncertainty)
         self.uncertainty_seconds = 0.0  # what computing it took
+        self.resolution = 1  # the current stage's spatial-term resolution (_carried_resolution)
         # told of work between steps that takes a while (the final uncertainty), for a progress display
         self.notify: Callable[[str], None] | None = None
         self.stage_ends: list[dict] = []  # one entry per finished stage: steps run and why it ended
@@ -160,6 +161,7 @@ class Trainer:
             for p in module.parameters():
                 p.requires_grad_(train)
         m.pose_bias.requires_grad_(stage.train_pose)
+        self.resolution = self._carried_resolution(stage)
         self._align_turns(stage)
         m.scale_depth = stage.learn_depth_scale
         m.depth_log_scale.requires_grad_(stage.learn_depth_scale)
@@ -217,6 +219,19 @@ class Trainer:
         if stage.schedule == 'cosine':
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
+
+    def _carried_resolution(self, stage: Stage, say: bool = True) -> int:
+        """``stage``'s spatial-term resolution (train.stages.<s>.resolution), at most the one every
+        sample carries: ingest keeps no more than a camera's own images hold (ingest.decode.hires_within),
+        so a bag recorded at the training resolution polishes at it, said once."""
+        want = max(stage.settings.resolution, 1)
+        if want == 1:
+            return 1
+        got = min((self.source[i].hires_factor for i in range(len(self.source))), default=want)
+        if got < want and say and self.notify is not None:
+            self.notify(f'{stage.name} at {got}x the training resolution, not {want}x: the samples hold no more '
+                        '(a camera\'s own images are smaller than that)')
+        return min(want, got)
 
     def _align_turns(self, stage: Stage) -> None:
         """train.align_turns: a stage with the pose net frozen (the polish) turns each camera about one axis
@@ -472,7 +487,8 @@ class Trainer:
                         f'of {tc.uncertainty_curvature_samples} (train.uncertainty_samples=0 leaves it out)')
         t0 = time.perf_counter()
         self._update_levers()
-        u = photometric_uncertainty(self.model, self.source, self.device, last.spatial_frames, last.resolution,
+        u = photometric_uncertainty(self.model, self.source, self.device, last.spatial_frames,
+                                    self._carried_resolution(self.stages[-1], say=False),
                                     tc.uncertainty_samples, tc.uncertainty_curvature_samples,
                                     self.cfg.ingest.min_speed)
         self.uncertainty_seconds = round(time.perf_counter() - t0, 1)
@@ -495,14 +511,14 @@ class Trainer:
         samples = [self.source[int(i)] for i in picks]
         self._update_levers()
         with record_function('collate'):
-            batch = collate(samples, self.device, with_hires=stage.settings.resolution > 1)
+            batch = collate(samples, self.device, with_hires=self.resolution > 1)
         cached, cached_poses = self._cached_depth(stage), self._cached_poses(stage)
         forward = self.ddp if self.ddp is not None else self.model
         out = forward(batch, with_depth=stage.needs_depth and not cached, grad_pose=stage.train_pose,
                       grad_depth=stage.train_depth, with_poses=stage.needs_poses and not cached_poses)
         self._from_caches(stage, samples, batch, out)
         return self.model.losses(batch, out, stage.losses, stage.settings.temporal_scales,
-                                 stage.settings.spatial_frames, max(stage.settings.resolution, 1)), samples
+                                 stage.settings.spatial_frames, self.resolution), samples
 
     def _cached_depth(self, stage: Stage) -> bool:
         """The stage's depth comes from the cache: the depth net is frozen (and so are the intrinsics)."""

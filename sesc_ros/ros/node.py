@@ -155,7 +155,7 @@ class CalibratorNode(Node):
         pipeline = IngestPipeline(self.names, self.reference, self.cfg.ingest, self.buffer.append,
                                   levers=self.rig_prior.levers or None, hires=self.hires)
         for name, prep in self.preparers.items():
-            pipeline.set_intrinsics(name, prep.K)
+            pipeline.set_intrinsics(name, prep.K, prep.hires)
         self.pipeline = pipeline  # samples are buffered from here on
         checkpoint = self.cfg.node.load_on_start
         if background:  # building the networks takes about a second; the executor must keep draining DDS
@@ -194,6 +194,7 @@ class CalibratorNode(Node):
         # one core stays with the callbacks (decode + enqueue) when train.threads is auto
         trainer = Trainer(cfg, self.names, self.buffer, prior=self.prior,
                           checkpoint_dir=self.cfg.node.save_dir, reserve_cores=1)
+        trainer.notify = self.get_logger().info  # work between steps that takes a while, a stage's reduced resolution
         note = trainer.start_note()
         if note:
             self.get_logger().warn(note)
@@ -223,7 +224,7 @@ class CalibratorNode(Node):
             return
         self.preparers[name] = ImagePreparer(intr, self.cfg.model.width, self.cfg.model.height, self.hires)
         if self.pipeline is not None:
-            self.pipeline.set_intrinsics(name, self.preparers[name].K)
+            self.pipeline.set_intrinsics(name, self.preparers[name].K, self.preparers[name].hires)
 
     def _on_image(self, name: str, msg, compressed: bool) -> None:
         t0 = time.monotonic()
