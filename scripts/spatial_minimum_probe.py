@@ -36,7 +36,8 @@ from sesc_ros.method.model import Forward
 from sesc_ros.method.photometric_uncertainty import CHUNK, FrozenObjective, curvature, line_search
 from sesc_ros.method.turn_alignment import estimate_for_model
 
-DEPTH_NAMES = {'t': 'true depth', 'n': 'net depth'}
+DEPTH_NAMES = {'t': 'true depth', 'n': 'net depth', 'u': 'net depth in the upper half, true below',
+               'l': 'net depth in the lower half, true above'}
 # the ego-motion in the spatio-temporal pairs: the simulator's, the pose net's, or one part of each
 MOTION_NAMES = {'t': 'true motion', 'n': 'net motion', 'r': 'net rotation, true translation',
                 'x': 'true rotation, net translation', 'l': 'net motion at the true translation length',
@@ -128,8 +129,8 @@ def main() -> None:
                     help='a results checkpoint.pt (without: untrained networks, for the true-depth variants)')
     ap.add_argument('--every', type=int, default=8)
     ap.add_argument('--variants', default='tt,nt,tn,nn',
-                    help='depth (t / n) then motion (t / n, or a mix: r / x / l / a / g / m / p, MOTION_NAMES) '
-                         'per variant')
+                    help='depth (t / n, or net in one half: u / l) then motion (t / n, or a mix: r / x / l / a / '
+                         'g / m / p, MOTION_NAMES) per variant')
     ap.add_argument('--held-out', action='store_true')
     ap.add_argument('--descent', type=int, default=0, metavar='STEPS',
                     help='instead of the Newton step: Adam (1e-3, one chunk of 4 samples a step, as the polish) '
@@ -179,7 +180,9 @@ def main() -> None:
         print('net depth / true depth per camera, taken out:',
               ' '.join(f'{n} {float(r):.4f}' for n, r in zip(names, ratio, strict=True)), flush=True)
         net_depth = net_depth / ratio.view(1, N, 1, 1, 1)
-    depths = {'t': truth.true_depth, 'n': net_depth}
+    upper = torch.arange(net_depth.shape[-2], device=net_depth.device)[:, None] < net_depth.shape[-2] // 2
+    depths = {'t': truth.true_depth, 'n': net_depth, 'u': torch.where(upper, net_depth, truth.true_depth),
+              'l': torch.where(upper, truth.true_depth, net_depth)}
     motions = _hybrid_motions(truth.true_motion, net_motion)
     others = [n for i, n in enumerate(names) if i != model.ref_index]
     print(f'{len(fit)} samples' + (f', {len(held)} held out' if held else ''), flush=True)

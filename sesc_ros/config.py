@@ -136,6 +136,8 @@ class TrainConfig:
                                            # from the trained depth (road); '': the net's own axis and sign
                                            # (method/turn_alignment.py)
     align_turns_rows: float = 0.3          # the bottom share of the rows that align_turns=road fits the road to
+    automask: bool = True                  # the temporal term's monodepth2 auto-mask (a pixel whose unwarped
+                                           # context matches better is left out); false: every pixel counts
     smooth_weight: float = 1e-3
     pose_rot_weight: float = 1.0
     pose_trans_weight: float = 1.0

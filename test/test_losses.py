@@ -516,3 +516,24 @@ def test_the_spatial_term_leaves_out_what_the_source_view_sees_occluded():
     plain = spatial_loss(*args)
     assert spatial_loss(*args, source_depths=torch.full_like(src_depth, UNSEEN_DEPTH), occlusion_margin=0.05) == plain
     assert spatial_loss(*args, source_depths=src_depth, occlusion_margin=0.05) != plain
+
+
+def test_without_the_auto_mask_every_pixel_s_reprojection_counts():
+    """train.automask false: pixels whose unwarped context matches better are no longer left out.
+    Frames that do not change (a scene that moves with the camera) under a pose that claims 1 m of
+    travel: the auto-mask keeps only the identity's zero error; without it the wrong warp is paid."""
+    from sesc_ros.method.losses.view_synthesis import temporal_loss
+
+    torch.manual_seed(0)
+    img = F.avg_pool2d(torch.rand(1, 3, 48, 64), 3, 1, 1)
+    K = torch.tensor([[[40.0, 0, 32], [0, 40, 24], [0, 0, 1]]])
+    depth = torch.full((1, 1, 48, 64), 5.0)
+    moved = torch.eye(4)[None].clone()
+    moved[0, 2, 3] = 1.0
+    still = torch.eye(4)[None]
+
+    def loss(pose, automask):
+        return float(temporal_loss(img, [img, img], depth, K, [pose, pose], automask=automask))
+
+    assert loss(moved, True) < 1e-4
+    assert loss(moved, False) > 100 * max(loss(still, False), 1e-4)

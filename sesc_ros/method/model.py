@@ -242,7 +242,7 @@ class SescModel(nn.Module):
         identity = None if out.identity is None else out.identity.permute(2, 1, 0, 3, 4, 5).flatten(0, 2)
         return temporal_loss(rows(imgs[:, :, 1]), [rows(imgs[:, :, 0]), rows(imgs[:, :, 2])], depth, rows(K),
                              [rows(out.poses[:, :, 0].float()), rows(out.poses[:, :, 1].float())], mask, N,
-                             identity)
+                             identity, self.cfg.train.automask)
 
     @staticmethod
     def identity_errors(images: Tensor) -> Tensor:

@@ -105,8 +105,9 @@ def identity_error(target: Tensor, contexts: list[Tensor], stats: TargetStats | 
 
 def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tensor,
                   poses: list[Tensor], mask: Tensor | None = None, groups: int = 1,
-                  identity: Tensor | None = None) -> Tensor:
-    """Per-pixel minimum over contexts with monodepth2 auto-masking.
+                  identity: Tensor | None = None, automask: bool = True) -> Tensor:
+    """Per-pixel minimum over contexts with monodepth2 auto-masking (``automask`` False: without it, every
+    pixel's reprojection counts, also where the frames hardly differ).
 
     target (B, 3, H, W); contexts[k] (B, 3, H, W) with ``poses[k] = T_{cam@k <- cam@0}`` (B, 4, 4).
     ``mask`` (B, 1, H, W): usable pixels of this camera (target and, warped, its other frames).
@@ -129,6 +130,12 @@ def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tens
                                  torch.cat([rep(p) for p in poses]), mask_rows)
     err = photometric_error(warped, stats, tiled)
     reproj = torch.where(valid > 0, err, INVALID).chunk(n)
+    if not automask:
+        best, _ = torch.cat(reproj, 1).min(1, keepdim=True)
+        keep = (best < INVALID).float()
+        if mask is not None:
+            keep = keep * rep(mask)
+        return _group_mean_sum(best, keep, groups * S)
     # the identity reprojection does not depend on depth or pose: once per context, shared by the scales
     if identity is None:
         identity = identity_error(target, contexts, stats)
