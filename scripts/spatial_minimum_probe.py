@@ -46,6 +46,17 @@ MOTION_NAMES = {'t': 'true motion', 'n': 'net motion', 'r': 'net rotation, true 
                 'p': 'net motion, its axis made square to its own direction of travel'}
 
 
+def _sample_with(mode_with: str) -> None:
+    """Every bilinear ``grid_sample`` of this process (the warps') with ``mode_with`` instead."""
+    plain = torch.nn.functional.grid_sample
+
+    def sample(inp, grid, mode_='bilinear', padding_mode='zeros', align_corners=None, mode=None):
+        chosen = mode or mode_
+        return plain(inp, grid, mode_with if chosen == 'bilinear' else chosen, padding_mode, align_corners)
+
+    torch.nn.functional.grid_sample = sample
+
+
 def _variant_name(key: str) -> str:
     return f'{DEPTH_NAMES[key[0]]}, {MOTION_NAMES[key[1]]}'
 
@@ -152,7 +163,12 @@ def main() -> None:
     ap.add_argument('--align-turns', choices=('net', 'road'), default='',
                     help='the net motion turns about one axis per camera by the odometry\'s signed angle '
                          '(train.align_turns, method/turn_alignment.py)')
+    ap.add_argument('--sampler', choices=('bilinear', 'bicubic'), default='bilinear',
+                    help="the warps' image sampler (the code's is bilinear; bicubic asks whether the 1x floor is "
+                         "the sampler's sub-pixel bias)")
     args = ap.parse_args()
+    if args.sampler != 'bilinear':
+        _sample_with(args.sampler)
     if args.erode:
         _erode_validity()
     half = max(args.every // 2, 1)
