@@ -98,3 +98,25 @@ def test_report_says_where_the_translations_started(drives, tmp_path):
         assert main(['calibrate', str(drives[0]), '--out', str(out), '--quiet', *flags, *_sets(TINY)]) == 0
         report = json.loads((out / 'report.json').read_text())
         assert report['data_used']['translation_start'] == {'right': want}
+
+
+def test_a_pretraining_resumes_only_its_own_run(drives, tmp_path, capsys):
+    """`sesc pretrain` keeps its resumable state beside the output file (OUT.state) with what made it:
+    the same command again continues it (after an interrupt: where it stopped); another pretraining
+    into the same folder (other settings) starts its own, and the same output with other settings
+    is refused, not silently continued (which once wrote one run's networks under another's name)."""
+    sets = _sets(TINY)
+    out = tmp_path / 'nets.pt'
+    assert main(['pretrain', str(drives[0]), '--out', str(out), '--steps', '2', '--quiet', *sets]) == 0
+    assert (tmp_path / 'nets.pt.state' / 'checkpoint.pt').exists()
+    capsys.readouterr()
+    assert main(['pretrain', str(drives[0]), '--out', str(out), '--steps', '2', '--quiet', *sets]) == 0
+    captured = capsys.readouterr()
+    assert 'resumed pretraining at step 2' in captured.err and '(2 steps' in captured.out
+    other = tmp_path / 'other.pt'  # same folder, the auto-mask off: its own run from step 0
+    assert main(['pretrain', str(drives[0]), '--out', str(other), '--steps', '2', '--quiet', *sets,
+                 '--set', 'train.automask=false']) == 0
+    assert 'resumed' not in capsys.readouterr().err
+    assert main(['pretrain', str(drives[0]), '--out', str(out), '--steps', '4', '--quiet', *sets,
+                 '--set', 'train.automask=false']) == 2
+    assert 'holds a pretraining of other bags or settings' in capsys.readouterr().err
