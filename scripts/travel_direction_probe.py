@@ -12,12 +12,12 @@ same relative to the reference camera (what a direction-consistency term would h
 from __future__ import annotations
 
 import argparse
-import math
 
 import torch
 
 from sesc_ros.bench.scale import simulated_truth
 from sesc_ros.config import load_config
+from sesc_ros.method.geometry import matrix_to_axis_angle
 
 
 def _angles(t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -46,8 +46,7 @@ def main() -> None:
     az_n, el_n = _angles(P[..., :3, 3])
     az_t, el_t = _angles(T[..., :3, 3])
     d_az, d_el = _wrap(az_n - az_t), el_n - el_t         # (B, N, 2)
-    turn = torch.rad2deg(torch.linalg.matrix_norm(T[..., :3, :3] - torch.eye(3, dtype=T.dtype), ord='fro')
-                         / math.sqrt(2))
+    turn = torch.rad2deg(matrix_to_axis_angle(T[..., :3, :3]).norm(dim=-1))
     straight = (turn < args.straight_deg).all(1, keepdim=True).expand_as(d_az)
     ref = names.index(truth.trainer.cfg.reference_name)
     print(f'{batch.size[0]} moving samples, {int(straight[:, 0].sum())} of their steps straight '

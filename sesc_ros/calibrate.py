@@ -371,19 +371,33 @@ def _calibrate(bags: list[Path], cfg: Config, out_dir: Path, ground_truth: str |
     return 0
 
 
-def _pretrain_fingerprint(bags: list[str], cfg: Config) -> str:
-    """A short hash of the bags (resolved paths) and every setting but where it runs (threads, device)."""
+def _pretrain_fingerprint(bags: list[str], cfg: Config, steps: int) -> str:
+    """A short hash of the bags (resolved paths), the steps and every setting but where it runs
+    (threads, device)."""
     import hashlib
     import json
     from dataclasses import asdict
 
-    what = {'bags': [str(Path(b).resolve()) for b in bags], 'model': asdict(cfg.model), 'ingest': asdict(cfg.ingest),
+    what = {'bags': [str(Path(b).resolve()) for b in bags], 'steps': steps, 'model': asdict(cfg.model),
+            'ingest': asdict(cfg.ingest),
             'train': {k: v for k, v in asdict(cfg.train).items() if k not in ('threads', 'device')}}
     return hashlib.sha256(json.dumps(what, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def pretrain(bags: list[str], cfg: Config, out: str | Path, steps: int, progress: bool = True) -> int:
     """Stage 1 (monodepth with velocity scaling) only, over one or more bags; saves the networks."""
+    out = Path(out)
+    # one resumable run per output file, and only for the bags and settings that made it: a second
+    # pretraining into the same folder (another config, other bags) must not continue the first.
+    # Checked before ingest: a refused run should not first decode every bag.
+    state_dir = out.with_name(out.name + '.state')
+    state, made_by = state_dir / 'checkpoint.pt', _pretrain_fingerprint(bags, cfg, steps)
+    if state.exists():
+        saved = (state_dir / 'made_by.txt').read_text().strip() if (state_dir / 'made_by.txt').exists() else ''
+        if saved != made_by:
+            print(f'sesc pretrain: error: {state_dir} holds a pretraining of other bags or settings; delete it '
+                  'to start over, or choose another --out', file=sys.stderr)
+            return 2
     samples: list[Sample] = []
     first: IngestedBag | None = None
     for bag in bags:
@@ -402,24 +416,13 @@ def pretrain(bags: list[str], cfg: Config, out: str | Path, steps: int, progress
     over = tcfg.stages.get('monodepth', StageConfig('monodepth'))
     tcfg.stages['monodepth'] = replace(over, steps=steps)
     run_cfg = replace(first.cfg, train=tcfg)
-    out = Path(out)
-    # one resumable run per output file, and only for the bags and settings that made it: a second
-    # pretraining into the same folder (another config, other bags) must not continue the first
-    state_dir = out.with_name(out.name + '.state')
-    made_by = _pretrain_fingerprint(bags, run_cfg)
-    if (state_dir / 'checkpoint.pt').exists():
-        saved = (state_dir / 'made_by.txt').read_text().strip() if (state_dir / 'made_by.txt').exists() else ''
-        if saved != made_by:
-            print(f'sesc pretrain: error: {state_dir} holds a pretraining of other bags or settings; delete it '
-                  'to start over, or choose another --out', file=sys.stderr)
-            return 2
     # the rig prior only sets where each camera's pose bias starts (its nominal direction of travel)
     trainer = Trainer(run_cfg, [c.name for c in run_cfg.cameras], samples, prior=first.cams.prior_extrinsics(),
                       checkpoint_dir=state_dir)
     state_dir.mkdir(parents=True, exist_ok=True)
     (state_dir / 'made_by.txt').write_text(made_by + '\n')
-    if (state_dir / 'checkpoint.pt').exists():
-        trainer.load_checkpoint(state_dir / 'checkpoint.pt')
+    if state.exists():
+        trainer.load_checkpoint(state)
         print(f'resumed pretraining at step {trainer.global_step} from {state_dir}', file=sys.stderr)
     bar = progress_bar(progress, total=steps, initial=trainer.global_step, desc='pretrain (stage 1)', unit='step')
     try:

@@ -220,7 +220,7 @@ class Trainer:
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
 
-    def _carried_resolution(self, stage: Stage, say: bool = True) -> int:
+    def _carried_resolution(self, stage: Stage) -> int:
         """``stage``'s spatial-term resolution (train.stages.<s>.resolution), at most the one every
         sample carries: ingest keeps no more than a camera's own images hold (ingest.decode.hires_within),
         so a bag recorded at the training resolution polishes at it, said once."""
@@ -228,7 +228,7 @@ class Trainer:
         if want == 1:
             return 1
         got = min((self.source[i].hires_factor for i in range(len(self.source))), default=want)
-        if got < want and say and self.notify is not None:
+        if got < want and self.notify is not None:
             self.notify(f'{stage.name} at {got}x the training resolution, not {want}x: the samples hold no more '
                         '(a camera\'s own images are smaller than that)')
         return min(want, got)
@@ -487,8 +487,8 @@ class Trainer:
                         f'of {tc.uncertainty_curvature_samples} (train.uncertainty_samples=0 leaves it out)')
         t0 = time.perf_counter()
         self._update_levers()
-        u = photometric_uncertainty(self.model, self.source, self.device, last.spatial_frames,
-                                    self._carried_resolution(self.stages[-1], say=False),
+        # self.resolution: the last stage's, as it ran (set when it was configured)
+        u = photometric_uncertainty(self.model, self.source, self.device, last.spatial_frames, self.resolution,
                                     tc.uncertainty_samples, tc.uncertainty_curvature_samples,
                                     self.cfg.ingest.min_speed)
         self.uncertainty_seconds = round(time.perf_counter() - t0, 1)

@@ -129,20 +129,15 @@ def temporal_loss(target: Tensor, contexts: list[Tensor], depth: Tensor, K: Tens
     warped, valid = _warp_masked(torch.cat([rep(c) for c in contexts]), depth.repeat(n, 1, 1, 1), K_rows, K_rows,
                                  torch.cat([rep(p) for p in poses]), mask_rows)
     err = photometric_error(warped, stats, tiled)
-    reproj = torch.where(valid > 0, err, INVALID).chunk(n)
-    if not automask:
-        best, _ = torch.cat(reproj, 1).min(1, keepdim=True)
-        keep = (best < INVALID).float()
-        if mask is not None:
-            keep = keep * rep(mask)
-        return _group_mean_sum(best, keep, groups * S)
-    # the identity reprojection does not depend on depth or pose: once per context, shared by the scales
-    if identity is None:
-        identity = identity_error(target, contexts, stats)
-    ident = rep(torch.cat(identity.chunk(n), 1))
-    # the tie-breaking noise drawn per camera, in camera order (the same numbers as one call per camera)
-    ident = ident + torch.cat([torch.randn_like(x) for x in ident.chunk(groups * S)]) * 1e-5
-    combined = torch.cat([ident, torch.cat(reproj, 1)], 1)
+    combined = torch.cat(torch.where(valid > 0, err, INVALID).chunk(n), 1)  # (rows, context, H, W)
+    if automask:
+        # the identity reprojection does not depend on depth or pose: once per context, shared by the scales
+        if identity is None:
+            identity = identity_error(target, contexts, stats)
+        ident = rep(torch.cat(identity.chunk(n), 1))
+        # the tie-breaking noise drawn per camera, in camera order (the same numbers as one call per camera)
+        ident = ident + torch.cat([torch.randn_like(x) for x in ident.chunk(groups * S)]) * 1e-5
+        combined = torch.cat([ident, combined], 1)
     best, _ = combined.min(1, keepdim=True)
     keep = (best < INVALID).float()
     if mask is not None:
