@@ -189,6 +189,47 @@ def test_stage_1_is_a_short_fine_tune_from_shipped_networks_and_explicit_lengths
     assert got['end_to_end'].tol_deg > 0 and got['end_to_end'].tol_m > 0
 
 
+def test_several_drives_run_stage_3_s_minimum_once_per_drive_up_to_the_cap():
+    """Three stereo drives at one drive's schedule: stage 3 stopped after 309 steps, stage 4 at its
+    minimum, 14.6 mm at the end (docs/benchmarks.md "Session 39"). Stage 3's minimum scales with the
+    drives; every other length, and one the config gives, stays; train.drive_scale_max caps it."""
+    from dataclasses import replace
+
+    from sesc_ros.config import TrainConfig, config_from_dict
+    from sesc_ros.method.curriculum import build_curriculum
+
+    train = TrainConfig(init_checkpoint='nets.pt')
+    one = {s.name: s for s in build_curriculum(train, prior=True)}
+    three = {s.name: s for s in build_curriculum(train, prior=True, drives=3)}
+    minimum = one['extrinsics'].settings.min_steps
+    assert minimum > 0 and three['extrinsics'].settings == replace(one['extrinsics'].settings, min_steps=3 * minimum)
+    for name in ('monodepth', 'rotation', 'end_to_end', 'polish'):
+        assert three[name] == one[name]
+    capped = {s.name: s for s in build_curriculum(train, prior=True, drives=9)}
+    assert capped['extrinsics'].settings.min_steps == train.drive_scale_max * minimum
+    assert build_curriculum(replace(train, drive_scale_max=1), True, drives=3) == list(one.values())
+    given = config_from_dict({'train': {'init_checkpoint': 'nets.pt', 'stages': {'extrinsics': {'steps': 500}}}}).train
+    assert {s.name: s for s in build_curriculum(given, True, drives=3)}['extrinsics'].settings.min_steps == minimum
+    told = config_from_dict({'train': {'stages': {'extrinsics': {'min_steps': 100}}}}).train
+    assert {s.name: s for s in build_curriculum(told, drives=3)}['extrinsics'].settings.min_steps == 100
+
+
+def test_under_torchrun_the_schedule_scales_with_one_rank_s_share_of_the_drives(tiny_config):
+    """Every rank draws its own batch each step, so a rank's stage 3 scales with its own drives."""
+    from sesc_ros.method.curriculum import build_curriculum
+    from sesc_ros.method.distributed import DistContext
+
+    cfg = tiny_config(CAMS, {'checkpoint_every': 0})
+    source = [dummy_sample(3, seed=i) for i in range(2)]
+    one = {s.name: s for s in build_curriculum(cfg.train)}['extrinsics'].settings.min_steps
+    assert one > 0
+    for drives, world, share in ((5, 2, 3), (4, 2, 2), (1, 1, 1), (3, 1, 3)):
+        tr = Trainer(cfg, ['front', 'left', 'back'], source, sequences=drives,
+                     dist=DistContext(rank=0, world_size=world))
+        assert tr.drives == share and tr.stages == build_curriculum(cfg.train, drives=share)
+        assert {s.name: s for s in tr.stages}['extrinsics'].settings.min_steps == share * one
+
+
 def test_stage_4_takes_the_temporal_term_at_the_finest_scale_unless_told_otherwise():
     from sesc_ros.config import TrainConfig, config_from_dict
     from sesc_ros.method.curriculum import build_curriculum

@@ -188,9 +188,30 @@ def _choice(stage: str, key: str, value: str, yes: str, default: bool) -> bool:
     return value == yes if value else default
 
 
-def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
+def drive_scale(train: TrainConfig, drives: int) -> int:
+    """How many times one drive's minimum stage 3 runs over ``drives`` drives (per rank under
+    torchrun): one share per drive, at most train.drive_scale_max."""
+    return max(1, min(int(drives), max(int(train.drive_scale_max), 1)))
+
+
+def _per_drive(stage: Stage, settings: StageConfig, scale: int) -> StageConfig:
+    """A stage's lengths over ``scale`` drives: stage 3 (the pose net trained with the extrinsics)
+    takes its minimum once per drive, so that its early stop cannot come before each drive was seen
+    about as often as alone. Three stereo drives at one drive's minimum stopped stage 3 after 309
+    steps, stage 4 at its own minimum, and the polish overshot to 14.6 mm (0.0031 m with the minimum
+    scaled). Stages 1 and 4 keep one drive's lengths: twice them turned two ddad6 drives' rear
+    cameras further (0.250 / 0.322 deg against 0.221; docs/benchmarks.md "Session 39")."""
+    if scale <= 1 or stage.name != 'extrinsics':
+        return settings
+    return replace(settings, min_steps=settings.min_steps * scale)
+
+
+def build_curriculum(train: TrainConfig, prior: bool = False, drives: int = 1) -> list[Stage]:
     """The table with the config's per-stage overrides applied and skipped stages removed.
-    ``prior``: every camera starts from a prior, which changes stage 4's and the polish's entries (_for_a_prior)."""
+    ``prior``: every camera starts from a prior, which changes stage 4's and the polish's entries (_for_a_prior).
+    ``drives``: the drives of one calibration (per rank): stage 3's minimum scales with them
+    (``_per_drive``); a length the config gives is kept."""
+    scale = drive_scale(train, drives)
     for name in list(train.skip_stages) + list(train.stages):
         if name not in STAGE_NAMES:
             raise MethodError(f'train.stages/skip_stages: unknown stage {name!r} (stages: {", ".join(STAGE_NAMES)})')
@@ -211,6 +232,8 @@ def build_curriculum(train: TrainConfig, prior: bool = False) -> list[Stage]:
             settings = replace(settings, steps=FINETUNE_STEPS)
             if train.finetune_min_yaw_gain > 0 and not (over is not None and over.steps):
                 extend_to = max(train.finetune_max_steps, FINETUNE_STEPS)
+        if not (over is not None and over.steps):
+            settings = _per_drive(stage, settings, scale)
         schedule, keep_scale, hold_rotations = stage.schedule, stage.keep_scale, stage.hold_rotations
         if over is not None:
             changes = {k: v for k, v in over.__dict__.items()

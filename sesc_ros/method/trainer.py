@@ -88,7 +88,9 @@ class Trainer:
         use_channels_last(self.device, self.model.depth_net, self.model.pose_net)
         self.model.init_pose_bias()
         no_prior = [n for n in self.rig.others if prior is None or n not in prior]
-        self.stages: list[Stage] = build_curriculum(cfg.train, prior=not no_prior)  # stage 4, polish (curriculum.py)
+        # stage 4, polish (curriculum.py); stage 3's minimum over this rank's share of the drives
+        self.drives = -(-max(sequences, 1) // self.dist.world_size)
+        self.stages: list[Stage] = build_curriculum(cfg.train, prior=not no_prior, drives=self.drives)
         self.source = source
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
         self.stage_index, self.stage_step, self.global_step, self.samples_seen = 0, 0, 0, 0
