@@ -157,9 +157,10 @@ class TrainConfig:
     use_extrinsics: bool = True            # false: SESC-dagger ablation (no spatial / pose-consistency terms)
     learn_intrinsics: bool = False         # SESC(I): refine each camera's fx, fy, cx, cy (every stage but 2)
     lr_intrinsics: float = 1e-3            # Adam rate on (log fx, log fy, cx / W, cy / H) corrections
-    drive_scale_max: int = 4               # several drives (sesc calibrate A B C): stage 3 runs its minimum once per
-                                           # drive (each drive seen about as often as alone before it may stop),
-                                           # up to this many times one drive's; 1: one drive's schedule
+    drive_scale_max: int = 4               # several drives (sesc calibrate A B C): a stage-1 fine-tune that goes on
+                                           # (finetune_min_yaw_gain) does so by one block per drive, and stage 3
+                                           # runs its minimum once per drive, up to this many times one drive's;
+                                           # 1: one drive's schedule
     sequence_residuals: bool = False       # one shared rig + a small residual per bag (sesc calibrate BAG BAG ...)
     sequence_residual_weight: float = 1e-3  # penalty per rad^2 / m^2 of residual
     rotation_from_odometry: bool = True    # set each camera's predicted rotation angle to the angle the odometry

@@ -189,33 +189,54 @@ def test_stage_1_is_a_short_fine_tune_from_shipped_networks_and_explicit_lengths
     assert got['end_to_end'].tol_deg > 0 and got['end_to_end'].tol_m > 0
 
 
-def test_several_drives_run_stage_3_s_minimum_once_per_drive_up_to_the_cap():
-    """Three stereo drives at one drive's schedule: stage 3 stopped after 309 steps, stage 4 at its
-    minimum, 14.6 mm at the end (docs/benchmarks.md "Session 39"). Stage 3's minimum scales with the
-    drives; every other length, and one the config gives, stays; train.drive_scale_max caps it."""
+def test_several_drives_fine_tune_on_by_a_block_per_drive_and_run_stage_3_s_minimum_per_drive():
+    """Three stereo drives at one drive's schedule: a 300-step fine-tune left the depth's scale 4-7 %
+    off, stage 3 stopped after 309 steps (docs/benchmarks.md "Session 39"). A fine-tune that goes on
+    does so by a block per drive (its first block stays: a rig the networks know pays nothing), and
+    stage 3's minimum scales; every other length, and one the config gives, stays; train.drive_scale_max
+    caps both."""
     from dataclasses import replace
 
     from sesc_ros.config import TrainConfig, config_from_dict
-    from sesc_ros.method.curriculum import build_curriculum
+    from sesc_ros.method.curriculum import FINETUNE_STEPS, build_curriculum
 
     train = TrainConfig(init_checkpoint='nets.pt')
     one = {s.name: s for s in build_curriculum(train, prior=True)}
     three = {s.name: s for s in build_curriculum(train, prior=True, drives=3)}
+    assert one['monodepth'].extend_by == FINETUNE_STEPS and one['monodepth'].extend_to == train.finetune_max_steps
+    assert three['monodepth'].settings == one['monodepth'].settings  # the first block
+    assert three['monodepth'].extend_by == 3 * FINETUNE_STEPS
+    assert three['monodepth'].extend_to == FINETUNE_STEPS + 3 * (train.finetune_max_steps - FINETUNE_STEPS)
     minimum = one['extrinsics'].settings.min_steps
     assert minimum > 0 and three['extrinsics'].settings == replace(one['extrinsics'].settings, min_steps=3 * minimum)
-    for name in ('monodepth', 'rotation', 'end_to_end', 'polish'):
+    for name in ('rotation', 'end_to_end', 'polish'):
         assert three[name] == one[name]
     capped = {s.name: s for s in build_curriculum(train, prior=True, drives=9)}
     assert capped['extrinsics'].settings.min_steps == train.drive_scale_max * minimum
+    assert capped['monodepth'].extend_by == train.drive_scale_max * FINETUNE_STEPS
     assert build_curriculum(replace(train, drive_scale_max=1), True, drives=3) == list(one.values())
-    given = config_from_dict({'train': {'init_checkpoint': 'nets.pt', 'stages': {'extrinsics': {'steps': 500}}}}).train
-    assert {s.name: s for s in build_curriculum(given, True, drives=3)}['extrinsics'].settings.min_steps == minimum
+    given = config_from_dict({'train': {'init_checkpoint': 'nets.pt',
+                                        'stages': {'monodepth': {'steps': 200}, 'extrinsics': {'steps': 500}}}}).train
+    kept = {s.name: s for s in build_curriculum(given, True, drives=3)}
+    assert kept['monodepth'].extend_to == 0 and kept['extrinsics'].settings.min_steps == minimum
     told = config_from_dict({'train': {'stages': {'extrinsics': {'min_steps': 100}}}}).train
     assert {s.name: s for s in build_curriculum(told, drives=3)}['extrinsics'].settings.min_steps == 100
 
 
+def test_a_fine_tune_over_three_drives_goes_on_by_three_blocks(tiny_config, tmp_path):
+    """The trainer's extension adds the stage's own block (Trainer._extend_finetune)."""
+    _trainer(tiny_config).save_networks(tmp_path / 'nets.pt')
+    cfg = tiny_config(CAMS, {'init_checkpoint': str(tmp_path / 'nets.pt'), 'checkpoint_every': 0})
+    tr = Trainer(cfg, ['front', 'left', 'back'], [dummy_sample(3, seed=i) for i in range(2)], sequences=3)
+    stage = tr.stages[0]
+    tr.stage2.turning = lambda ref: (0.2, 5.0)  # a pose net that follows a fifth of the turning
+    tr.stage2.motion_cache = lambda *a, **k: None
+    assert tr._extend_finetune(stage)
+    assert tr.stages[0].settings.steps == stage.settings.steps + 3 * 150
+
+
 def test_under_torchrun_the_schedule_scales_with_one_rank_s_share_of_the_drives(tiny_config):
-    """Every rank draws its own batch each step, so a rank's stage 3 scales with its own drives."""
+    """Every rank draws its own batch each step, so a rank's schedule scales with its own drives."""
     from sesc_ros.method.curriculum import build_curriculum
     from sesc_ros.method.distributed import DistContext
 
@@ -456,7 +477,8 @@ def test_a_fine_tune_goes_on_while_the_pose_net_is_blind_to_the_turning(tiny_con
         computed.clear()
         tr = _trainer(tiny_config, ckpt, init_checkpoint=str(tmp_path / 'nets.pt'),
                       stages={k: v for k, v in SHORT.items() if k != 'monodepth'})
-        tr.stages[0] = replace(tr.stages[0], settings=replace(tr.stages[0].settings, steps=2), extend_to=8)
+        tr.stages[0] = replace(tr.stages[0], settings=replace(tr.stages[0].settings, steps=2), extend_to=8,
+                               extend_by=2)
         return tr
 
     def stage_1(tr):

@@ -22,7 +22,8 @@ class Stage:
     #                                  optimise rotations full-batch with translations eliminated
     schedule: str = 'constant'       # constant | cosine (decay to 1e-3 of the rate over the stage)
     extend_to: int = 0               # stage 1 fine-tune: may be extended up to this many steps while the
-    #                                  pose net is blind to the rig's turning (Trainer._extend_finetune)
+    #                                  pose net is blind to the rig's turning (Trainer._extend_finetune) ...
+    extend_by: int = 0               # ... in blocks of this many steps (FINETUNE_STEPS once per drive)
     average_window: bool = False     # end the stage at each camera's mean pose over its last train.window
     #                                  steps (iterate averaging: a constant rate jitters around the minimum)
     keep_scale: bool = False         # hold the rig's size (RMS camera distance from the reference) where the
@@ -189,18 +190,17 @@ def _choice(stage: str, key: str, value: str, yes: str, default: bool) -> bool:
 
 
 def drive_scale(train: TrainConfig, drives: int) -> int:
-    """How many times one drive's minimum stage 3 runs over ``drives`` drives (per rank under
-    torchrun): one share per drive, at most train.drive_scale_max."""
+    """How many times one drive's share the per-drive lengths take over ``drives`` drives (per rank
+    under torchrun): one share per drive, at most train.drive_scale_max."""
     return max(1, min(int(drives), max(int(train.drive_scale_max), 1)))
 
 
 def _per_drive(stage: Stage, settings: StageConfig, scale: int) -> StageConfig:
-    """A stage's lengths over ``scale`` drives: stage 3 (the pose net trained with the extrinsics)
-    takes its minimum once per drive, so that its early stop cannot come before each drive was seen
-    about as often as alone. Three stereo drives at one drive's minimum stopped stage 3 after 309
-    steps, stage 4 at its own minimum, and the polish overshot to 14.6 mm (0.0031 m with the minimum
-    scaled). Stages 1 and 4 keep one drive's lengths: twice them turned two ddad6 drives' rear
-    cameras further (0.250 / 0.322 deg against 0.221; docs/benchmarks.md "Session 39")."""
+    """Stage 3 (the pose net trained with the extrinsics) takes its minimum once per drive of ``scale``,
+    so that its early stop cannot come before each drive was seen about as often as alone (three
+    stereo drives at one drive's minimum stopped it after 309 steps). Stage 4 keeps its length: at twice
+    it two ddad6 drives' rear cameras turned further (0.322 deg against 0.221; docs/benchmarks.md
+    "Session 39"); stage 2 and the polish fit the extrinsics alone."""
     if scale <= 1 or stage.name != 'extrinsics':
         return settings
     return replace(settings, min_steps=settings.min_steps * scale)
@@ -209,8 +209,13 @@ def _per_drive(stage: Stage, settings: StageConfig, scale: int) -> StageConfig:
 def build_curriculum(train: TrainConfig, prior: bool = False, drives: int = 1) -> list[Stage]:
     """The table with the config's per-stage overrides applied and skipped stages removed.
     ``prior``: every camera starts from a prior, which changes stage 4's and the polish's entries (_for_a_prior).
-    ``drives``: the drives of one calibration (per rank): stage 3's minimum scales with them
-    (``_per_drive``); a length the config gives is kept."""
+    ``drives``: the drives of one calibration (per rank): a stage-1 fine-tune that goes on (the
+    networks do not know the rig) does so by one block per drive, and stage 3's minimum scales with
+    them (``_per_drive``). Three stereo drives fine-tuned for 300 steps left the depth's scale 4-7 %
+    off (the baseline 24-40 mm off after stage 3 on two training seeds; 0.1-25 mm with the blocks
+    scaled, 0.0146 / 0.0089 m at the end against 0.0064 / 0.0009 m). The first block stays one
+    drive's: a rig the networks know passes the check after it, as the ddad6 one does (its result
+    to the digit). A length the config gives is kept."""
     scale = drive_scale(train, drives)
     for name in list(train.skip_stages) + list(train.stages):
         if name not in STAGE_NAMES:
@@ -227,11 +232,12 @@ def build_curriculum(train: TrainConfig, prior: bool = False, drives: int = 1) -
             stage = _for_a_prior(stage)
         over = train.stages.get(stage.name)
         settings = stage.settings
-        extend_to = 0
+        extend_to = extend_by = 0
         if stage.name == 'monodepth' and train.init_checkpoint:
             settings = replace(settings, steps=FINETUNE_STEPS)
             if train.finetune_min_yaw_gain > 0 and not (over is not None and over.steps):
-                extend_to = max(train.finetune_max_steps, FINETUNE_STEPS)
+                extend_by = FINETUNE_STEPS * scale
+                extend_to = FINETUNE_STEPS + max(train.finetune_max_steps - FINETUNE_STEPS, 0) * scale
         if not (over is not None and over.steps):
             settings = _per_drive(stage, settings, scale)
         schedule, keep_scale, hold_rotations = stage.schedule, stage.keep_scale, stage.hold_rotations
@@ -253,6 +259,6 @@ def build_curriculum(train: TrainConfig, prior: bool = False, drives: int = 1) -
         _check_resolution(stage, settings)
         if settings.steps <= 0:  # a stage that is off by default (polish) until given a length
             continue
-        out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to, keep_scale=keep_scale,
-                           hold_rotations=hold_rotations))
+        out.append(replace(stage, settings=settings, schedule=schedule, extend_to=extend_to, extend_by=extend_by,
+                           keep_scale=keep_scale, hold_rotations=hold_rotations))
     return out

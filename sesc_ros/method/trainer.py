@@ -88,7 +88,7 @@ class Trainer:
         use_channels_last(self.device, self.model.depth_net, self.model.pose_net)
         self.model.init_pose_bias()
         no_prior = [n for n in self.rig.others if prior is None or n not in prior]
-        # stage 4, polish (curriculum.py); stage 3's minimum over this rank's share of the drives
+        # stage 4, polish (curriculum.py); stage 1's blocks and stage 3's minimum over this rank's drives
         self.drives = -(-max(sequences, 1) // self.dist.world_size)
         self.stages: list[Stage] = build_curriculum(cfg.train, prior=not no_prior, drives=self.drives)
         self.source = source
@@ -282,7 +282,7 @@ class Trainer:
         if gain >= tc.finetune_min_yaw_gain or not gained:
             return False
         st2.motion = None  # the next block changes the pose net
-        steps = min(stage.settings.steps + FINETUNE_STEPS, stage.extend_to)
+        steps = min(stage.settings.steps + (stage.extend_by or FINETUNE_STEPS), stage.extend_to)
         self.stages[self.stage_index] = replace(stage, settings=replace(stage.settings, steps=steps))
         return True
 
@@ -298,8 +298,9 @@ class Trainer:
             reason = f'cap of {s.steps} steps reached'
         if stage.extend_to and self.finetune_gains:
             g = ', '.join(f'{v:.2f}' for v in self.finetune_gains)
+            blocks = f'{FINETUNE_STEPS}' + (f', then {stage.extend_by}' if stage.extend_by != FINETUNE_STEPS else '')
             reason += (f'; the pose net followed {g} of the odometry\'s turning after each block of '
-                       f'{FINETUNE_STEPS} (goes on below {self.cfg.train.finetune_min_yaw_gain:g}, '
+                       f'{blocks} (goes on below {self.cfg.train.finetune_min_yaw_gain:g}, '
                        f'up to {stage.extend_to} steps, while it gains)')
         end = {'stage': stage.name, 'steps': self.stage_step, 'cap': s.steps, 'early': converged,
                'end_step': self.global_step, 'reason': reason}
