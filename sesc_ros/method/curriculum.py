@@ -39,6 +39,11 @@ class Stage:
         return bool(self.losses & {'temporal', 'spatial', 'smooth'})
 
     @property
+    def extension_block(self) -> int:
+        """Steps a stage-1 fine-tune goes on by when it is extended (extend_by; FINETUNE_STEPS unset)."""
+        return self.extend_by or FINETUNE_STEPS
+
+    @property
     def refines_extrinsics(self) -> bool:
         """Whether the stage trains the extrinsics against the images (stage 3 on; not stage 2's
         rotations from the ego-motion)."""
@@ -190,8 +195,9 @@ def _choice(stage: str, key: str, value: str, yes: str, default: bool) -> bool:
 
 
 def drive_scale(train: TrainConfig, drives: int) -> int:
-    """How many times one drive's share the per-drive lengths take over ``drives`` drives (per rank
-    under torchrun): one share per drive, at most train.drive_scale_max."""
+    """The multiple of one drive's length that the per-drive lengths (stage 1's extension blocks, stage
+    3's minimum) take over ``drives`` drives (per rank under torchrun): the drives, at most
+    train.drive_scale_max."""
     return max(1, min(int(drives), max(int(train.drive_scale_max), 1)))
 
 
@@ -231,14 +237,15 @@ def build_curriculum(train: TrainConfig, prior: bool = False, drives: int = 1) -
         elif prior:
             stage = _for_a_prior(stage)
         over = train.stages.get(stage.name)
+        length_given = over is not None and bool(over.steps)
         settings = stage.settings
         extend_to = extend_by = 0
         if stage.name == 'monodepth' and train.init_checkpoint:
             settings = replace(settings, steps=FINETUNE_STEPS)
-            if train.finetune_min_yaw_gain > 0 and not (over is not None and over.steps):
+            if train.finetune_min_yaw_gain > 0 and not length_given:
                 extend_by = FINETUNE_STEPS * scale
                 extend_to = FINETUNE_STEPS + max(train.finetune_max_steps - FINETUNE_STEPS, 0) * scale
-        if not (over is not None and over.steps):
+        if not length_given:
             settings = _per_drive(stage, settings, scale)
         schedule, keep_scale, hold_rotations = stage.schedule, stage.keep_scale, stage.hold_rotations
         if over is not None:

@@ -282,7 +282,7 @@ class Trainer:
         if gain >= tc.finetune_min_yaw_gain or not gained:
             return False
         st2.motion = None  # the next block changes the pose net
-        steps = min(stage.settings.steps + (stage.extend_by or FINETUNE_STEPS), stage.extend_to)
+        steps = min(stage.settings.steps + stage.extension_block, stage.extend_to)
         self.stages[self.stage_index] = replace(stage, settings=replace(stage.settings, steps=steps))
         return True
 
@@ -298,7 +298,8 @@ class Trainer:
             reason = f'cap of {s.steps} steps reached'
         if stage.extend_to and self.finetune_gains:
             g = ', '.join(f'{v:.2f}' for v in self.finetune_gains)
-            blocks = f'{FINETUNE_STEPS}' + (f', then {stage.extend_by}' if stage.extend_by != FINETUNE_STEPS else '')
+            block = stage.extension_block
+            blocks = f'{FINETUNE_STEPS}' + (f', then {block}' if block != FINETUNE_STEPS else '')
             reason += (f'; the pose net followed {g} of the odometry\'s turning after each block of '
                        f'{blocks} (goes on below {self.cfg.train.finetune_min_yaw_gain:g}, '
                        f'up to {stage.extend_to} steps, while it gains)')
