@@ -109,6 +109,7 @@ def publish(spec: LoadSpec) -> dict:
             sent['images'] += 1
             sent['camera_info'] += 1
     sent['publisher_late_ms_p99'] = round(float(np.percentile(late, 99)) * 1e3, 2)
+    time.sleep(0.5)  # best effort: a participant destroyed at once can take its last message with it
     node.destroy_node()
     rclpy.shutdown()
     return sent
