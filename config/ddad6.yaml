@@ -29,3 +29,12 @@ calibrator:
     train:
       threads: 0                   # auto: every core offline, all but one in the live node
       init_checkpoint: checkpoints/stage1_ddad6_96x160.pt
+      stages:
+        # the polish at twice the training resolution where the cameras' images hold it (a bag recorded
+        # at the training resolution polishes at 1x, and says so), turning the cameras at a tenth of its
+        # rate (method/curriculum.py HIRES_ROTATION_RATE). Two drives rendered at 320 x 192, three
+        # sample orders each, from the same states after stage 4: 1x 0.0143 m / 0.252 deg and 0.0222 / 0.166,
+        # 2x 0.0134 m / 0.140 deg and 0.0180 / 0.162, about 2.5 minutes more (docs/benchmarks.md "Session 40").
+        # Not the stereo rigs': there the 2x polish gained nothing over the per-camera depth scale
+        # ("Session 38").
+        polish: {resolution: 2}

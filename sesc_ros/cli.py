@@ -20,6 +20,9 @@ DEMO_CONFIG = 'config/ddad6.yaml'
 DEMO_OVERRIDES = ['train.stages.monodepth.steps=150', 'train.stages.rotation.steps=600',
                   'train.stages.extrinsics.steps=450', 'train.stages.end_to_end.steps=150',
                   'train.stages.polish.steps=200',
+                  # the sample bag is recorded at the training resolution: config/ddad6.yaml's 2x polish
+                  # would run at 1x anyway (and say so)
+                  'train.stages.polish.resolution=1',
                   # the reference release's bottom crop, not the default 0: the demo's 450-step stage 3
                   # leaves its rear cameras pitched, which the uncropped polish needs 400 steps to walk
                   # back (0.0520 m / 0.348 deg in 4 min 59 s) where the cropped one's 200 do (0.0875 m /

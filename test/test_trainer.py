@@ -294,12 +294,17 @@ def test_a_polish_at_twice_the_resolution_trains_the_extrinsics_alone(tiny_confi
     while tr.stage.name != 'polish':
         tr.step()
     nets, rig = _state(tr), tr.rig.as_numpy()
+    tr.step()
+    # above the training resolution the cameras turn at a tenth of the rate (curriculum.HIRES_ROTATION_RATE)
+    rates = {id(p): g['lr'] for g in tr.optimizer.param_groups for p in g['params']}
+    assert rates[id(tr.model.rig.euler)] == pytest.approx(1e-3) and rates[id(tr.model.rig.translation)] == 1e-2
     while not tr.finished:
         tr.step()
     after = _state(tr)
     assert all(torch.equal(nets[k], after[k]) for k in nets if k.startswith(('depth_net', 'pose_net')))
     assert not np.allclose(tr.rig.as_numpy()['left'], rig['left'])
-    assert tr.resolution == 2
+    assert tr.resolution == 2 and tr.stage_ends[-1]['resolution'] == 2  # report.json says so
+    assert tr.stage_ends[-1]['lr_rotations'] == pytest.approx(1e-3)
 
 
 def test_a_polish_above_what_the_samples_hold_runs_at_the_training_resolution_and_says_so(tiny_config):
@@ -318,7 +323,8 @@ def test_a_polish_above_what_the_samples_hold_runs_at_the_training_resolution_an
 
     at_2x, said_2x = polished(2)
     at_1x, said_1x = polished(0)
-    assert at_2x.resolution == 1
+    assert at_2x.resolution == 1 and at_2x.stage_ends[-1]['resolution'] == 1
+    assert 'lr_rotations' not in at_2x.stage_ends[-1]  # one rate at 1x, as at_1x's
     assert all(np.array_equal(at_2x.rig.as_numpy()[n], at_1x.rig.as_numpy()[n]) for n in ('left', 'back'))
     assert [m for m in said_2x if 'resolution' in m] == [
         "polish at 1x the training resolution, not 2x: the samples hold no more (a camera's own images are "

@@ -104,6 +104,15 @@ LR_NETS_END_TO_END_WITH_PRIOR = 1e-4
 # 3.5 mm, its polish still ending on its tolerance after about 340 steps. Training seed 1 on seed 7:
 # 0.0372 -> 0.0269 m, but 0.249 -> 0.276 deg. Not measured from no prior, which keeps 1e-3.
 LR_POLISH_WITH_PRIOR = 3e-3
+# A stage above the training resolution (the polish at 2x where the cameras' images hold it) turns the
+# cameras at a tenth of its rate unless train.stages.<s>.lr_rotations gives one: 3e-3 is 3 mm but
+# 0.17 deg a unit step, and at 2x Adam's first steps threw a six-camera rig's rear cameras 0.3-0.56 deg
+# about their optical axes on three of six sample orders (0.33-0.40 deg at the end, against 0.14-0.17
+# on the other three). At a tenth, two ddad6 drives rendered at 320 x 192, three orders each:
+# 0.0134 m / 0.140 deg and 0.0180 / 0.162 (one rate: 0.0162 / 0.223 and 0.0303 / 0.306;
+# docs/benchmarks.md "Session 40"). At 1x the rate made no difference (session 36), so a bag at the
+# training resolution keeps one rate.
+HIRES_ROTATION_RATE = 0.1
 STAGES: tuple[Stage, ...] = (
     Stage('monodepth', True, True, False, frozenset({'temporal', 'smooth'}), 'adam',
           StageConfig('monodepth', steps=3000, lr_nets=3e-4)),

@@ -22,7 +22,7 @@ from ..config import Config, resolve_data_path, torch_threads
 from ..sample import Batch, Sample, collate
 from . import checkpoints
 from .convergence import ConvergenceMonitor, convergence_verdict
-from .curriculum import FINETUNE_STEPS, Stage, build_curriculum
+from .curriculum import FINETUNE_STEPS, HIRES_ROTATION_RATE, Stage, build_curriculum
 from .distributed import DistContext
 from .frozen_cache import FrozenNetCache
 from .geometry import euler_to_matrix
@@ -197,11 +197,11 @@ class Trainer:
             if travel:
                 rig_params = [p for p in rig_params if p is not m.rig.translation]
                 groups.append({'params': [m.rig.translation], 'lr': s.lr_extrinsics * self.cfg.train.travel_lr_factor})
-            if s.lr_rotations > 0:  # radians at their own rate (a step of 3e-3 is 3 mm but 0.17 deg)
+            if self._rotation_rate(stage) > 0:  # radians at their own rate (a step of 3e-3 is 3 mm but 0.17 deg)
                 rotations = [p for p in rig_params if is_rotation(p)]
                 rig_params = [p for p in rig_params if not is_rotation(p)]
                 if rotations:
-                    groups.append({'params': rotations, 'lr': s.lr_rotations})
+                    groups.append({'params': rotations, 'lr': self._rotation_rate(stage)})
             if rig_params:
                 groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
         if stage.learn_depth_scale:
@@ -221,6 +221,12 @@ class Trainer:
         if stage.schedule == 'cosine':
             self.scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 self.optimizer, max(s.steps, 1), eta_min=min(g['lr'] for g in groups) * 1e-3)
+
+    def _rotation_rate(self, stage: Stage) -> float:
+        """The cameras' rotations' own rate in ``stage`` (0: the extrinsics' one): the config's
+        lr_rotations, else, above the training resolution, a tenth of the extrinsics' (HIRES_ROTATION_RATE)."""
+        s = stage.settings
+        return s.lr_rotations or (s.lr_extrinsics * HIRES_ROTATION_RATE if self.resolution > 1 else 0.0)
 
     def _carried_resolution(self, stage: Stage) -> int:
         """``stage``'s spatial-term resolution (train.stages.<s>.resolution), at most the one every
@@ -310,6 +316,10 @@ class Trainer:
         if stage.refines_extrinsics:
             end['scale'] = 'kept' if stage.keep_scale else 'free'  # stage 4 keeps it from a prior (curriculum.py)
             end['lr_extrinsics'] = s.lr_extrinsics  # the polish's is higher from a prior
+            if self._rotation_rate(stage):
+                end['lr_rotations'] = self._rotation_rate(stage)
+        if 'spatial' in stage.losses:
+            end['resolution'] = self.resolution  # as it ran: no more than the samples hold (_carried_resolution)
         if stage.learn_depth_scale:
             end['depth_scale'] = {n: round(v, 5) for n, v in self.model.depth_scales().items()}
         if self.turn_facts:
