@@ -197,11 +197,12 @@ class Trainer:
             if travel:
                 rig_params = [p for p in rig_params if p is not m.rig.translation]
                 groups.append({'params': [m.rig.translation], 'lr': s.lr_extrinsics * self.cfg.train.travel_lr_factor})
-            if self._rotation_rate(stage) > 0:  # radians at their own rate (a step of 3e-3 is 3 mm but 0.17 deg)
+            lr_rotations = self._rotation_rate(stage)
+            if lr_rotations > 0:  # radians at their own rate (a step of 3e-3 is 3 mm but 0.17 deg)
                 rotations = [p for p in rig_params if is_rotation(p)]
                 rig_params = [p for p in rig_params if not is_rotation(p)]
                 if rotations:
-                    groups.append({'params': rotations, 'lr': self._rotation_rate(stage)})
+                    groups.append({'params': rotations, 'lr': lr_rotations})
             if rig_params:
                 groups.append({'params': rig_params, 'lr': s.lr_extrinsics})
         if stage.learn_depth_scale:
@@ -316,8 +317,8 @@ class Trainer:
         if stage.refines_extrinsics:
             end['scale'] = 'kept' if stage.keep_scale else 'free'  # stage 4 keeps it from a prior (curriculum.py)
             end['lr_extrinsics'] = s.lr_extrinsics  # the polish's is higher from a prior
-            if self._rotation_rate(stage):
-                end['lr_rotations'] = self._rotation_rate(stage)
+            if lr_rotations := self._rotation_rate(stage):
+                end['lr_rotations'] = lr_rotations
         if 'spatial' in stage.losses:
             end['resolution'] = self.resolution  # as it ran: no more than the samples hold (_carried_resolution)
         if stage.learn_depth_scale:
